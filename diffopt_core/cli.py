@@ -1,0 +1,44 @@
+"""The `diffopt` command line. Subcommands are registered as entry points in the `diffopt.commands` group.
+
+Each entry point names a function `register(subparsers) -> None` that adds one or more subparsers and sets
+`func=callable(args) -> int` on them. Keeping registration in metadata lets `app/` and `worker/` add commands
+(`serve`, `keys`) while the core never imports them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib.metadata import entry_points
+
+from diffopt_core import __version__
+from diffopt_core.errors import DiffoptError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="diffopt", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"diffopt {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for ep in sorted(entry_points(group="diffopt.commands"), key=lambda e: e.name):
+        ep.load()(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except DiffoptError as exc:
+        print(f"diffopt {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"diffopt {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
