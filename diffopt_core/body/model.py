@@ -1,0 +1,142 @@
+"""The canonical body: a linear shape space over an Anny-derived mesh and the 22 canonical joints.
+
+Frame: +Y up, metres, the body faces +Z with its left side towards +X, feet on y = 0 in the rest pose (Anny's
+A-pose). Forward kinematics follows SMPL: a joint's local rotation turns the segment from that joint to its
+children about the joint, relative to the parent's frame; index 0 is the pelvis's world orientation.
+The optimisation only needs `rest_joints` and `forward_kinematics`; vertices are for export and MPVPE.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from diffopt_core.body.canonical import JOINT_INDEX, NUM_JOINTS, PARENTS
+from diffopt_core.errors import FormatError
+
+ASSET_PATH = Path(__file__).with_name("assets") / "canonical_body.npz"
+BODY_MODEL_NAME = "anny-canonical-22"
+
+# COCO-17 from canonical joints: indices >= 0 are joints, -1..-5 are the five face points (nose, eyes, ears).
+_COCO_SOURCE = (-1, -2, -3, -4, -5, *(JOINT_INDEX[n] for n in (
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")))
+_FACE_PARENT = JOINT_INDEX["head"]
+
+
+def _levels(parents: tuple[int, ...]) -> list[list[int]]:
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    return [[j for j in range(len(parents)) if depth[j] == d] for d in range(max(depth) + 1)]
+
+
+_LEVELS = _levels(PARENTS)
+
+
+@dataclass(frozen=True)
+class CanonicalBody:
+    """Shape space and skinning data, as tensors; built by `load_body` from the shipped asset."""
+
+    mean: Tensor  # (V + 22 + 5, 3)
+    basis: Tensor  # (S, V + 22 + 5, 3)
+    num_vertices: int
+    faces: np.ndarray  # (F, 3) int32
+    skin_joints: np.ndarray  # (V, 4) canonical joint indices
+    skin_weights: np.ndarray  # (V, 4), rows sum to 1
+    name: str = BODY_MODEL_NAME
+
+    @property
+    def num_shape(self) -> int:
+        return int(self.basis.shape[0])
+
+    def _points(self, shape: Tensor | None) -> Tensor:
+        if shape is None:
+            return self.mean
+        shape = torch.as_tensor(shape, dtype=self.mean.dtype)
+        if shape.shape[-1] > self.num_shape:
+            shape = shape[..., : self.num_shape]
+        basis = self.basis[: shape.shape[-1]]
+        return self.mean + torch.einsum("s,svc->vc", shape, basis)
+
+    def rest_joints(self, shape: Tensor | None = None) -> Tensor:
+        """(22, 3) rest joint positions for shape coefficients (S,) (None = mean shape)."""
+        V = self.num_vertices
+        return self._points(shape)[V : V + NUM_JOINTS]
+
+    def rest_face_points(self, shape: Tensor | None = None) -> Tensor:
+        """(5, 3) nose, left eye, right eye, left ear, right ear in the rest pose."""
+        return self._points(shape)[self.num_vertices + NUM_JOINTS :]
+
+    def rest_vertices(self, shape: Tensor | None = None) -> Tensor:
+        """(V, 3) rest mesh vertices."""
+        return self._points(shape)[: self.num_vertices]
+
+    def height(self, shape: Tensor | None = None) -> float:
+        return float(self.rest_vertices(shape)[:, 1].max())
+
+    def forward_kinematics(self, local_rotmats: Tensor, root_trans: Tensor, rest_joints: Tensor) -> tuple[Tensor, Tensor]:
+        """(..., 22, 3, 3), (..., 3), (22, 3) -> joints (..., 22, 3), global rotations (..., 22, 3, 3)."""
+        return forward_kinematics(local_rotmats, root_trans, rest_joints)
+
+    def coco_keypoints(self, joints: Tensor, global_rotmats: Tensor, shape: Tensor | None = None) -> Tensor:
+        """(..., 22, 3), (..., 22, 3, 3) -> (..., 17, 3) COCO-17 points in the same frame as `joints`."""
+        rest_j = self.rest_joints(shape).to(joints.dtype)
+        offsets = (self.rest_face_points(shape).to(joints.dtype) - rest_j[_FACE_PARENT])  # (5, 3)
+        head_R = global_rotmats[..., _FACE_PARENT, :, :]
+        face = joints[..., _FACE_PARENT, None, :] + torch.einsum("...ab,kb->...ka", head_R, offsets)
+        index = torch.tensor([s if s >= 0 else NUM_JOINTS + (-s - 1) for s in _COCO_SOURCE])
+        return torch.cat((joints, face), dim=-2).index_select(-2, index)
+
+    def skin(self, local_rotmats: Tensor, root_trans: Tensor, shape: Tensor | None = None) -> Tensor:
+        """Linear blend skinning: (T, 22, 3, 3), (T, 3) -> posed vertices (T, V, 3)."""
+        rest_j = self.rest_joints(shape).to(local_rotmats.dtype)
+        verts = self.rest_vertices(shape).to(local_rotmats.dtype)
+        joints, G = forward_kinematics(local_rotmats, root_trans, rest_j)
+        idx = torch.as_tensor(self.skin_joints.astype(np.int64))
+        w = torch.as_tensor(self.skin_weights, dtype=verts.dtype)
+        local = verts[:, None, :] - rest_j[idx]  # (V, 4, 3)
+        Gk = G[:, idx]  # (T, V, 4, 3, 3)
+        posed = torch.einsum("tvkab,vkb->tvka", Gk, local) + joints[:, idx]
+        return (posed * w[None, :, :, None]).sum(-2)
+
+
+def forward_kinematics(local_rotmats: Tensor, root_trans: Tensor, rest_joints: Tensor) -> tuple[Tensor, Tensor]:
+    """SMPL-style FK over the canonical tree, vectorised per tree level (depth 8, not 22 sequential steps)."""
+    rest_joints = rest_joints.to(local_rotmats.dtype)
+    parents = torch.tensor(PARENTS[1:])
+    offsets = rest_joints[1:] - rest_joints[parents]  # (21, 3)
+    G = [None] * NUM_JOINTS
+    P = [None] * NUM_JOINTS
+    G[0] = local_rotmats[..., 0, :, :]
+    P[0] = root_trans
+    for level in _LEVELS[1:]:
+        for j in level:
+            k = PARENTS[j]
+            G[j] = G[k] @ local_rotmats[..., j, :, :]
+            P[j] = P[k] + (G[k] @ offsets[j - 1, :, None])[..., 0]
+    return torch.stack(P, dim=-2), torch.stack(G, dim=-3)
+
+
+@lru_cache(maxsize=1)
+def load_body(path: str | None = None) -> CanonicalBody:
+    """Load the shipped canonical body asset (float64 tensors for accuracy; cheap at this size)."""
+    p = Path(path) if path else ASSET_PATH
+    try:
+        data = np.load(p)
+        return CanonicalBody(
+            mean=torch.from_numpy(data["mean"].astype(np.float64)),
+            basis=torch.from_numpy(data["basis"].astype(np.float64)),
+            num_vertices=int(data["num_vertices"]),
+            faces=data["faces"],
+            skin_joints=data["skin_joints"],
+            skin_weights=data["skin_weights"],
+        )
+    except (OSError, KeyError, ValueError) as exc:
+        raise FormatError(f"cannot read the body asset ({exc}); rebuild it with "
+                          "`python -m diffopt_core.body.build_asset`", path=str(p)) from exc
