@@ -1,0 +1,251 @@
+"""Track bundle v1 (docs/bundle.md): load, validate, save. NumPy only, so the API can validate uploads
+without importing torch.
+
+Units: metres, pixels. Camera: OpenCV pinhole, x_cam = R_cam_from_world @ x_world + t_cam_from_world.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from diffopt_core.body.canonical import NUM_COCO, NUM_JOINTS
+from diffopt_core.errors import BundleError
+
+FORMAT_VERSION = 1
+MAX_FPS = 240.0
+FOCAL_RANGE = (0.1, 20.0)  # in units of the image width
+ROTATION_TOL = 1e-3
+MAX_FRAMES = 100_000
+
+
+@dataclass
+class TrackBundle:
+    """One person's track in one video; arrays are float64 and T frames long."""
+
+    fps: float
+    image_size: tuple[int, int]
+    keypoints: np.ndarray  # (T, 17, 3) x, y, confidence
+    init_local_rotmats: np.ndarray  # (T, 22, 3, 3); [:, 0] = R_cam_from_pelvis
+    cam_R: np.ndarray  # (T, 3, 3) R_cam_from_world
+    cam_t: np.ndarray  # (T, 3)
+    cam_intrinsics: np.ndarray  # (T, 4) fx, fy, cx, cy
+    body_shape: np.ndarray | None = None
+    height_m: float | None = None
+    init_root_cam: np.ndarray | None = None
+    bbox: np.ndarray | None = None
+    source: str = ""
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.keypoints.shape[0])
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {
+            "format_version": np.int64(FORMAT_VERSION),
+            "fps": np.float64(self.fps),
+            "image_size": np.asarray(self.image_size, dtype=np.int64),
+            "keypoints": self.keypoints, "init_local_rotmats": self.init_local_rotmats,
+            "cam_R": self.cam_R, "cam_t": self.cam_t, "cam_intrinsics": self.cam_intrinsics,
+            "source": np.str_(self.source),
+        }
+        for key in ("body_shape", "init_root_cam", "bbox"):
+            if getattr(self, key) is not None:
+                out[key] = np.asarray(getattr(self, key))
+        if self.height_m is not None:
+            out["height_m"] = np.float64(self.height_m)
+        return out
+
+
+def axis_angle_to_rotmat_np(aa: np.ndarray) -> np.ndarray:
+    """(..., 3) radians -> (..., 3, 3) (Rodrigues)."""
+    theta = np.linalg.norm(aa, axis=-1, keepdims=True)
+    axis = aa / np.maximum(theta, 1e-12)
+    x, y, z = np.moveaxis(axis, -1, 0)
+    zero = np.zeros_like(x)
+    K = np.stack((zero, -z, y, z, zero, -x, -y, x, zero), -1).reshape(aa.shape[:-1] + (3, 3))
+    s, c = np.sin(theta)[..., None], np.cos(theta)[..., None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+def _shape_problem(name: str, arr: np.ndarray, expected: tuple) -> str | None:
+    if arr.ndim != len(expected) or any(e is not None and a != e for a, e in zip(arr.shape, expected)):
+        want = "(" + ", ".join("T" if e is None else str(e) for e in expected) + ")"
+        return f"'{name}' has shape {tuple(arr.shape)}, expected {want}"
+    return None
+
+
+def _as_float(name: str, arrays: Mapping[str, np.ndarray], problems: list[str]) -> np.ndarray | None:
+    try:
+        return np.asarray(arrays[name], dtype=np.float64)
+    except (TypeError, ValueError):
+        problems.append(f"'{name}' is not numeric")
+        return None
+
+
+def _check_rotations(name: str, R: np.ndarray, problems: list[str]) -> None:
+    flat = R.reshape(-1, 3, 3)
+    err = np.abs(flat.transpose(0, 2, 1) @ flat - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(flat)
+    bad = np.nonzero((err > ROTATION_TOL) | (det < 0))[0]
+    if bad.size:
+        problems.append(f"'{name}' holds {bad.size} matrices that are not rotations "
+                        f"(|R^T R - I| <= {ROTATION_TOL} and det = +1 required; first at flat index {bad[0]})")
+
+
+def _check_scalars(arrays: Mapping[str, np.ndarray], problems: list[str]) -> tuple[float, tuple[int, int]]:
+    fps, size = float("nan"), (0, 0)
+    try:
+        fps = float(np.asarray(arrays["fps"]).reshape(()))
+        if not np.isfinite(fps) or fps <= 0 or fps > MAX_FPS:
+            problems.append(f"'fps' is {fps}, expected 0 < fps <= {MAX_FPS:g}")
+    except (TypeError, ValueError):
+        problems.append("'fps' must be a single number")
+    try:
+        s = np.asarray(arrays["image_size"]).astype(np.int64).reshape(-1)
+        if s.shape != (2,) or (s <= 0).any() or (s > 20000).any():
+            problems.append(f"'image_size' is {s.tolist()}, expected [width, height] in 1..20000 pixels")
+        else:
+            size = (int(s[0]), int(s[1]))
+    except (TypeError, ValueError):
+        problems.append("'image_size' must be two integers [width, height]")
+    if "format_version" in arrays and int(np.asarray(arrays["format_version"]).reshape(())) != FORMAT_VERSION:
+        problems.append(f"'format_version' is {int(np.asarray(arrays['format_version']))}, this reader reads {FORMAT_VERSION}")
+    return fps, size
+
+
+def _init_rotations(arrays: Mapping[str, np.ndarray], problems: list[str]) -> np.ndarray | None:
+    if "init_local_rotmats" in arrays:
+        R = _as_float("init_local_rotmats", arrays, problems)
+        if R is None:
+            return None
+        p = _shape_problem("init_local_rotmats", R, (None, NUM_JOINTS, 3, 3))
+        if p:
+            problems.append(p)
+            return None
+        return R
+    if "smpl_pose_aa" in arrays:
+        aa = _as_float("smpl_pose_aa", arrays, problems)
+        if aa is None:
+            return None
+        p = _shape_problem("smpl_pose_aa", aa, (None, 24, 3))
+        if p:
+            problems.append(p)
+            return None
+        return axis_angle_to_rotmat_np(aa[:, :NUM_JOINTS])
+    problems.append("missing initial pose: need 'init_local_rotmats' (T, 22, 3, 3) or 'smpl_pose_aa' (T, 24, 3)")
+    return None
+
+
+def validate_bundle_arrays(arrays: Mapping[str, np.ndarray], source: str = "bundle") -> TrackBundle:
+    """Check every field of docs/bundle.md; raise one BundleError that lists every problem found."""
+    problems: list[str] = []
+    required = ("fps", "image_size", "keypoints", "cam_R", "cam_t", "cam_intrinsics")
+    missing = [k for k in required if k not in arrays]
+    problems += [f"missing key '{k}'" for k in missing]
+    fps, size = _check_scalars(arrays, problems) if not {"fps", "image_size"} & set(missing) else (0.0, (0, 0))
+    specs = {"keypoints": (None, NUM_COCO, 3), "cam_R": (None, 3, 3), "cam_t": (None, 3), "cam_intrinsics": (None, 4)}
+    arr: dict[str, np.ndarray] = {}
+    for name, spec in specs.items():
+        if name in missing:
+            continue
+        a = _as_float(name, arrays, problems)
+        if a is not None:
+            p = _shape_problem(name, a, spec)
+            problems.append(p) if p else arr.__setitem__(name, a)
+    R_init = _init_rotations(arrays, problems)
+    if R_init is not None:
+        arr["init_local_rotmats"] = R_init
+    lengths = {k: v.shape[0] for k, v in arr.items()}
+    if len(set(lengths.values())) > 1:
+        problems.append("frame counts disagree: " + ", ".join(f"{k} has {n}" for k, n in lengths.items()))
+    T = min(lengths.values()) if lengths else 0
+    if lengths and T < 2:
+        problems.append(f"the bundle has {T} frame(s), at least 2 are needed")
+    if T > MAX_FRAMES:
+        problems.append(f"the bundle has {T} frames, at most {MAX_FRAMES} are supported")
+    _check_values(arr, size, problems)
+    optional = _optional_fields(arrays, T, problems)
+    if problems:
+        raise BundleError(problems, source=source)
+    return TrackBundle(fps=fps, image_size=size, source=str(arrays.get("source", "")), **arr, **optional)
+
+
+def _check_values(arr: dict[str, np.ndarray], size: tuple[int, int], problems: list[str]) -> None:
+    if "keypoints" in arr:
+        kp = arr["keypoints"]
+        conf = kp[..., 2]
+        if not np.isfinite(conf).all() or (conf < 0).any() or (conf > 1).any():
+            problems.append("keypoint confidences must be finite and in [0, 1]")
+        else:
+            detected = conf > 0
+            if not np.isfinite(kp[..., :2][detected]).all():
+                problems.append("'keypoints' has NaN/Inf coordinates on detected keypoints (confidence > 0)")
+            if (detected.sum(axis=1) > 0).sum() < 2:
+                problems.append("fewer than 2 frames have any detected keypoint")
+            kp[..., :2][~detected] = 0.0
+    for name in ("cam_R", "cam_t", "cam_intrinsics", "init_local_rotmats"):
+        if name in arr and not np.isfinite(arr[name]).all():
+            problems.append(f"'{name}' contains NaN or Inf")
+        elif name in ("cam_R", "init_local_rotmats") and name in arr:
+            _check_rotations(name, arr[name], problems)
+    if "cam_intrinsics" in arr and np.isfinite(arr["cam_intrinsics"]).all() and size[0] > 0:
+        f = arr["cam_intrinsics"][:, :2] / size[0]
+        lo, hi = FOCAL_RANGE
+        if (f < lo).any() or (f > hi).any():
+            problems.append(f"focal lengths range over [{f.min() * size[0]:.1f}, {f.max() * size[0]:.1f}] px, "
+                            f"expected within [{lo:g}, {hi:g}] x image width = [{lo * size[0]:.0f}, {hi * size[0]:.0f}] px")
+
+
+def _optional_fields(arrays: Mapping[str, np.ndarray], T: int, problems: list[str]) -> dict:
+    out: dict = {}
+    if "body_shape" in arrays:
+        s = _as_float("body_shape", arrays, problems)
+        if s is not None and (s.ndim != 1 or not np.isfinite(s).all() or s.shape[0] > 64):
+            problems.append(f"'body_shape' must be a finite vector of at most 64 coefficients, got shape {s.shape}")
+        out["body_shape"] = s
+    if "height_m" in arrays:
+        h = float(np.asarray(arrays["height_m"]).reshape(()))
+        if not 0.5 <= h <= 2.5:
+            problems.append(f"'height_m' is {h}, expected 0.5..2.5 m")
+        out["height_m"] = h
+    for name, spec in (("init_root_cam", (T, 3)), ("bbox", (T, 4))):
+        if name in arrays:
+            a = _as_float(name, arrays, problems)
+            if a is not None:
+                p = _shape_problem(name, a, spec)
+                if p:
+                    problems.append(p)
+                elif not np.isfinite(a).all():
+                    problems.append(f"'{name}' contains NaN or Inf")
+                out[name] = a
+    return out
+
+
+def load_bundle(path: str | Path) -> TrackBundle:
+    """Read and validate a bundle file; raises BundleError naming every problem."""
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise BundleError([f"no such file: {p}"], source=p.name) from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise BundleError([f"not a readable .npz archive ({exc.__class__.__name__}: {exc})"], source=p.name) from None
+    return validate_bundle_arrays(arrays, source=p.name)
+
+
+def save_bundle(bundle: TrackBundle, path: str | Path) -> None:
+    """Write atomically (temporary file, then rename)."""
+    p = Path(path)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **bundle.to_arrays())
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_bytes(buf.getvalue())
+    tmp.replace(p)
