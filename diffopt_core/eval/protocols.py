@@ -110,24 +110,24 @@ def _chunk_errors(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, fit_first_
     return err
 
 
-def w_mpjpe100(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None, chunk: int = EMDB_CHUNK) -> float:
-    """W-MPJPE100: per 100-frame chunk, a similarity fitted on the first two frames, applied to the chunk; mm."""
+def _chunked_mpjpe(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None, chunk: int, first_two: bool,
+                   name: str) -> float:
     p, g = check_pair(pred, gt)
     mask = check_valid(valid, p.shape[0])
-    e = _chunk_errors(p, g, mask, True, chunk)
+    e = _chunk_errors(p, g, mask, first_two, chunk)
     if np.all(np.isnan(e)):
-        raise EvalInputError("W-MPJPE100: no chunk has 2 valid frames")
+        raise EvalInputError(f"{name}: no chunk has 2 valid frames")
     return float(np.nanmean(e))
+
+
+def w_mpjpe100(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None, chunk: int = EMDB_CHUNK) -> float:
+    """W-MPJPE100: per 100-frame chunk, a similarity fitted on the first two frames, applied to the chunk; mm."""
+    return _chunked_mpjpe(pred, gt, valid, chunk, True, "W-MPJPE100")
 
 
 def wa_mpjpe100(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None, chunk: int = EMDB_CHUNK) -> float:
     """WA-MPJPE100: per 100-frame chunk, a similarity fitted on all its frames; mm."""
-    p, g = check_pair(pred, gt)
-    mask = check_valid(valid, p.shape[0])
-    e = _chunk_errors(p, g, mask, False, chunk)
-    if np.all(np.isnan(e)):
-        raise EvalInputError("WA-MPJPE100: no chunk has 2 valid frames")
-    return float(np.nanmean(e))
+    return _chunked_mpjpe(pred, gt, valid, chunk, False, "WA-MPJPE100")
 
 
 def rte_percent(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None) -> float:
