@@ -1,0 +1,161 @@
+// One job: its status while it runs, then its GLB played with three.js, the root trajectory and camera path.
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { api, askForKey, forgetKey, setStatus, takeKeyFromUrl, BASE } from './api.js';
+
+const jobId = document.body.dataset.job;
+const message = (text) => { document.getElementById('message').textContent = text; };
+const state = { ready: false, error: null, time: 0, duration: 0, playing: true, frames: 0, fps: 0 };
+window.diffoptViewer = state; // read by the screenshot test and handy in the console
+
+async function waitForJob(key) {
+  for (;;) {
+    const job = await api(`/v1/jobs/${encodeURIComponent(jobId)}`, { key });
+    setStatus(job);
+    document.getElementById('progress').value = job.progress || 0;
+    const where = job.status === 'queued' && job.queue_position != null ? `queue position ${job.queue_position}` : '';
+    document.getElementById('stage').textContent = job.stage || where;
+    if (job.status === 'succeeded') return job;
+    if (job.status === 'failed' || job.status === 'canceled') {
+      message(job.error ? `${job.status}: ${job.error.message}` : job.status);
+      return null;
+    }
+    message(`${job.status}: ${Math.round(job.progress || 0)} %`);
+    await new Promise((r) => setTimeout(r, 2000));
+  }
+}
+
+function lineFromTrack(track, color, lift) {
+  const v = track.values;
+  const pts = [];
+  for (let i = 0; i < v.length; i += 3) pts.push(new THREE.Vector3(v[i], v[i + 1] + lift, v[i + 2]));
+  const line = new THREE.Line(new THREE.BufferGeometry().setFromPoints(pts),
+    new THREE.LineBasicMaterial({ color }));
+  line.name = 'path';
+  return line;
+}
+
+function trackOf(clip, name) { return clip.tracks.find((t) => t.name === name); }
+
+function show(gltf, artifacts) {
+  const container = document.getElementById('viewport');
+  const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+  renderer.setPixelRatio(window.devicePixelRatio || 1);
+  container.appendChild(renderer.domElement);
+  const scene = new THREE.Scene();
+  scene.background = new THREE.Color(0x2a2d31);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.0));
+  const sun = new THREE.DirectionalLight(0xffffff, 2.0);
+  sun.position.set(3, 6, 4);
+  scene.add(sun);
+  scene.add(gltf.scene);
+
+  const clip = gltf.animations[0];
+  const mixer = new THREE.AnimationMixer(gltf.scene);
+  const action = mixer.clipAction(clip);
+  action.play();
+  const extras = gltf.asset.extras || {};
+  state.duration = clip.duration;
+  state.frames = extras.frames || 0;
+  state.fps = extras.fps || 0;
+
+  // Root trajectory: the floor bone carries (x, 0, z); the pelvis adds its height.
+  const root = trackOf(clip, 'root.position');
+  if (root) scene.add(lineFromTrack(root, 0x3da5ff, 0.01));
+  const camTrack = trackOf(clip, 'camera.position');
+  if (camTrack) scene.add(lineFromTrack(camTrack, 0xffa23d, 0));
+  const box = new THREE.Box3();
+  if (root) box.expandByObject(scene.getObjectByName('path'));
+  box.expandByPoint(new THREE.Vector3(0, 1.8, 0));
+  const center = box.getCenter(new THREE.Vector3());
+  const size = Math.max(3, box.getSize(new THREE.Vector3()).length());
+
+  const orbit = new THREE.PerspectiveCamera(45, 1, 0.05, 500);
+  orbit.position.set(center.x + size * 0.6, 1.6 + size * 0.35, center.z + size * 0.8);
+  const controls = new OrbitControls(orbit, renderer.domElement);
+  controls.target.set(center.x, 0.9, center.z);
+  controls.update();
+  const recovered = gltf.cameras.length ? gltf.cameras[0] : null;
+  const camBox = document.getElementById('view-camera');
+  camBox.disabled = !recovered;
+
+  const play = document.getElementById('play');
+  const scrub = document.getElementById('scrub');
+  const label = document.getElementById('time');
+  scrub.max = String(clip.duration);
+  play.onclick = () => { state.playing = !state.playing; play.textContent = state.playing ? 'Pause' : 'Play'; };
+  scrub.oninput = () => { state.playing = false; play.textContent = 'Play'; mixer.setTime(Number(scrub.value)); };
+  document.getElementById('controls').hidden = false;
+  for (const a of artifacts) {
+    const link = document.createElement('a');
+    link.textContent = a.name;
+    link.href = '#';
+    link.onclick = (ev) => { ev.preventDefault(); download(a); };
+    document.getElementById('downloads').append(link, ' ');
+  }
+
+  function resize() {
+    const w = container.clientWidth || 640;
+    const h = container.clientHeight || 480;
+    renderer.setSize(w, h, false);
+    orbit.aspect = w / h;
+    orbit.updateProjectionMatrix();
+    if (recovered) { recovered.aspect = w / h; recovered.updateProjectionMatrix(); }
+  }
+  window.addEventListener('resize', resize);
+  resize();
+
+  const clock = new THREE.Clock();
+  renderer.setAnimationLoop(() => {
+    const dt = clock.getDelta();
+    if (state.playing) mixer.update(dt);
+    state.time = action.time;
+    if (state.playing) scrub.value = String(action.time);
+    label.textContent = `${action.time.toFixed(2)} s` + (state.fps ? ` / frame ${Math.round(action.time * state.fps) + 1}` : '');
+    renderer.render(scene, camBox.checked && recovered ? recovered : orbit);
+  });
+  message('');
+  state.ready = true;
+}
+
+let currentKey = null;
+async function download(artifact) {
+  const buf = await api(`/v1/jobs/${encodeURIComponent(jobId)}/artifacts/${encodeURIComponent(artifact.name)}`,
+    { key: currentKey, as: 'bytes' });
+  const url = URL.createObjectURL(new Blob([buf], { type: artifact.media_type }));
+  const a = document.createElement('a');
+  a.href = url;
+  a.download = artifact.name;
+  a.click();
+  setTimeout(() => URL.revokeObjectURL(url), 1000);
+}
+
+async function main() {
+  let key = takeKeyFromUrl();
+  for (;;) {
+    if (!key) key = await askForKey();
+    currentKey = key;
+    try {
+      const job = await waitForJob(key);
+      if (!job) return;
+      const list = await api(`/v1/jobs/${encodeURIComponent(jobId)}/artifacts`, { key });
+      const glb = list.items.find((a) => a.name.endsWith('.glb'));
+      if (!glb) { message('This job has no GLB artifact (it was not among the requested exports).'); return; }
+      message('loading the motion ...');
+      const bytes = await api(`/v1/jobs/${encodeURIComponent(jobId)}/artifacts/${encodeURIComponent(glb.name)}`,
+        { key, as: 'bytes' });
+      const gltf = await new GLTFLoader().parseAsync(bytes, '');
+      show(gltf, list.items);
+      return;
+    } catch (err) {
+      if (err.status === 401) { forgetKey(); key = await askForKey('That key was not accepted.'); continue; }
+      state.error = String(err.message || err);
+      message(err.status === 404 ? 'No such job for this key.' : `Error: ${state.error}`);
+      return;
+    }
+  }
+}
+
+document.getElementById('jobs-link').href = `${BASE}/v1/view`;
+main();
