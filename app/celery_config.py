@@ -1,0 +1,59 @@
+"""Celery settings shared by the API's minimal client and the worker (no torch, no task code here).
+
+Long CPU jobs: acks late + reject on worker lost (the database counts attempts), prefetch 1, and a Redis
+visibility timeout above the hard time limit so an unacked running job is not handed to a second worker.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+from celery import Celery
+
+from app.settings import Settings
+
+TASK_NAME = "diffopt.run_job"
+
+
+def celery_conf(settings: Settings) -> dict[str, Any]:
+    return {
+        "broker_url": settings.resolved_broker_url,
+        "broker_connection_retry_on_startup": True,
+        "broker_transport_options": {"visibility_timeout": settings.visibility_timeout_s},
+        "task_default_queue": settings.task_queue,
+        "task_routes": {TASK_NAME: {"queue": settings.task_queue}},
+        "task_serializer": "json",
+        "accept_content": ["json"],
+        "task_ignore_result": True,
+        "task_acks_late": True,
+        "task_reject_on_worker_lost": True,
+        "task_acks_on_failure_or_timeout": True,
+        "worker_prefetch_multiplier": 1,
+        "task_soft_time_limit": settings.soft_time_limit_s,
+        "task_time_limit": settings.hard_time_limit_s,
+        "worker_max_tasks_per_child": settings.worker_max_tasks_per_child,
+        "worker_max_memory_per_child": settings.worker_max_memory_per_child_kb,
+        "worker_hijack_root_logger": False,
+        "worker_send_task_events": False,
+    }
+
+
+@lru_cache(maxsize=4)
+def _client(settings: Settings) -> Celery:
+    client = Celery("diffopt-api", set_as_current=False)
+    client.conf.update(celery_conf(settings))
+    return client
+
+
+def send_job(settings: Settings, job_id: str) -> None:
+    """Enqueue one job by task name; the only argument is the job id (the row is the truth)."""
+    _client(settings).send_task(TASK_NAME, args=[job_id], queue=settings.task_queue)
+
+
+def ping_broker(settings: Settings, timeout_s: float = 2.0) -> None:
+    """Raise if the broker cannot be reached within `timeout_s`."""
+    with _client(settings).connection_for_write() as conn:
+        conn.ensure_connection(max_retries=1, interval_start=0, timeout=timeout_s)
+        if conn.transport.driver_type == "sql":
+            conn.default_channel  # opens the broker database

@@ -1,0 +1,103 @@
+"""Job repository used by the routes: serialisation, listing with cursors, quotas, cancel."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import datetime as dt
+import json
+
+from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy.orm import Session
+
+from app.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, utcnow
+from app.problems import NotFound, Unprocessable
+from app.schemas import ArtifactRead, InputRead, JobError, JobOptions, JobRead
+
+
+def job_url(job_id: str) -> str:
+    return f"/v1/jobs/{job_id}"
+
+
+def queue_position(session: Session, job: Job) -> int | None:
+    if job.status != "queued":
+        return None
+    ahead = select(func.count()).select_from(Job).where(
+        Job.status == "queued", or_(Job.created_at < job.created_at,
+                                    and_(Job.created_at == job.created_at, Job.id < job.id)))
+    return int(session.scalar(ahead) or 0)
+
+
+def to_read(session: Session, job: Job, with_position: bool = True) -> JobRead:
+    error = JobError(code=job.error_code, message=job.error_message or "") if job.error_code else None
+    return JobRead(
+        id=job.id, status=job.status, stage=job.stage, progress=round(100.0 * job.progress, 2),
+        frames=job.frames, queue_position=queue_position(session, job) if with_position else None,
+        attempts=job.attempts, options=JobOptions(**job.options),
+        input=InputRead(kind=job.input_kind, name=job.input_name, size=job.input_size, sha256=job.input_sha256,
+                        info=job.input_info),
+        error=error, created_at=job.created_at, started_at=job.started_at, finished_at=job.finished_at,
+        links={"self": job_url(job.id), "artifacts": job_url(job.id) + "/artifacts",
+               "cancel": job_url(job.id) + "/cancel"})
+
+
+def get_owned(session: Session, owner: ApiKey, job_id: str) -> Job:
+    """The job, or 404 when it does not exist or belongs to another key (never 403)."""
+    job = session.get(Job, job_id) if len(job_id) <= 64 else None
+    if job is None or job.owner_id != owner.id:
+        raise NotFound(f"no job {job_id!r}")
+    return job
+
+
+def active_count(session: Session, owner: ApiKey) -> int:
+    q = select(func.count()).select_from(Job).where(Job.owner_id == owner.id, Job.status.in_(ACTIVE_STATUSES))
+    return int(session.scalar(q) or 0)
+
+
+def encode_cursor(job: Job) -> str:
+    raw = json.dumps([job.created_at.isoformat(), job.id]).encode()
+    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> tuple[dt.datetime, str]:
+    try:
+        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
+        created, job_id = json.loads(raw)
+        when = dt.datetime.fromisoformat(created)
+        if when.tzinfo is None or not isinstance(job_id, str):
+            raise ValueError
+        return when, job_id
+    except (binascii.Error, ValueError, TypeError, UnicodeDecodeError):
+        raise Unprocessable(f"invalid cursor {cursor[:80]!r}: pass a `next_cursor` from an earlier page") from None
+
+
+def list_jobs(session: Session, owner: ApiKey, statuses: list[str], limit: int,
+              cursor: str | None) -> tuple[list[Job], str | None]:
+    q = select(Job).where(Job.owner_id == owner.id)
+    if statuses:
+        q = q.where(Job.status.in_(statuses))
+    if cursor:
+        when, job_id = decode_cursor(cursor)
+        q = q.where(or_(Job.created_at < when, and_(Job.created_at == when, Job.id < job_id)))
+    rows = list(session.scalars(q.order_by(Job.created_at.desc(), Job.id.desc()).limit(limit + 1)))
+    nxt = encode_cursor(rows[limit - 1]) if len(rows) > limit else None
+    return rows[:limit], nxt
+
+
+def request_cancel(session: Session, job: Job) -> bool:
+    """Cancel: a queued job ends at once, a running one at its next check point. Returns True if it ended now."""
+    now = utcnow()
+    ended = session.execute(
+        update(Job).where(Job.id == job.id, Job.status == "queued")
+        .values(status="canceled", cancel_requested=True, finished_at=now, error_code="canceled",
+                error_message="canceled by the owner before it started")).rowcount
+    if not ended:
+        session.execute(update(Job).where(Job.id == job.id, Job.status == "running").values(cancel_requested=True))
+    session.commit()
+    session.refresh(job)
+    return bool(ended)
+
+
+def artifact_read(job_id: str, art: Artifact) -> ArtifactRead:
+    return ArtifactRead(name=art.name, media_type=art.media_type, size=art.size, sha256=art.sha256,
+                        etag=f'"{art.sha256}"', url=f"{job_url(job_id)}/artifacts/{art.name}")

@@ -1,0 +1,59 @@
+"""The FastAPI application factory: `uvicorn app.main:create_app --factory`.
+
+Refuses to start on a database that is not at the latest Alembic revision (it never creates tables itself).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from app import metrics
+from app.db.session import check_migrated
+from app.problems import install_handlers
+from app.routes import artifacts, health, jobs
+from app.settings import Settings, get_settings
+from app.storage import make_upload_store
+from diffopt_core import __version__
+
+log = logging.getLogger("diffopt.api")
+
+DESCRIPTION = """Upload a video of a person filmed by a moving camera (or a track bundle), poll the job, download
+its 3D world motion (motion.npz, GLB, BVH, report, previews). Authenticate with `X-API-Key`; errors are RFC 9457
+problem+json."""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    check_migrated(settings.resolved_database_url)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        yield
+
+    app = FastAPI(title="DiffOpt job service", version=__version__, description=DESCRIPTION, lifespan=lifespan,
+                  openapi_tags=[{"name": "jobs"}, {"name": "artifacts"}, {"name": "health"}])
+    app.state.settings = settings
+    app.state.store = make_upload_store(settings)
+    install_handlers(app)
+    app.middleware("http")(metrics.middleware)
+    metrics.register_job_collector(settings.resolved_database_url)
+    app.include_router(jobs.router)
+    app.include_router(artifacts.router)
+    app.include_router(health.router)
+    _mount_viewer(app)
+    return app
+
+
+def _mount_viewer(app: FastAPI) -> None:
+    """The exports engineer's viewer (app/viewer/routes.py), when it is installed."""
+    try:
+        from app.viewer.routes import router as viewer_router
+    except ModuleNotFoundError as exc:
+        if exc.name in ("app.viewer", "app.viewer.routes"):
+            return
+        raise
+    app.include_router(viewer_router)

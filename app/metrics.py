@@ -1,0 +1,64 @@
+"""Prometheus metrics: request counts and latencies per route, jobs created/rejected, and job counts by status
+(read from the database at scrape time, so every API node reports the same truth)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Awaitable, Callable, Iterator
+
+from prometheus_client import CollectorRegistry, Counter, Histogram
+from prometheus_client.core import GaugeMetricFamily
+from sqlalchemy import func, select
+from starlette.requests import Request
+from starlette.responses import Response
+
+from app.db.models import JOB_STATUSES, Job
+from app.db.session import session_scope
+
+REGISTRY = CollectorRegistry(auto_describe=True)
+REQUESTS = Counter("diffopt_http_requests_total", "HTTP requests", ["method", "route", "status"], registry=REGISTRY)
+LATENCY = Histogram("diffopt_http_request_seconds", "HTTP request latency", ["method", "route"], registry=REGISTRY,
+                    buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60))
+JOBS_CREATED = Counter("diffopt_jobs_created_total", "Jobs accepted", ["kind"], registry=REGISTRY)
+JOBS_REJECTED = Counter("diffopt_jobs_rejected_total", "Job submissions rejected", ["reason"], registry=REGISTRY)
+UPLOAD_BYTES = Counter("diffopt_upload_bytes_total", "Bytes of accepted uploads", registry=REGISTRY)
+
+
+class JobStatusCollector:
+    def __init__(self, database_url: str) -> None:
+        self.database_url = database_url
+
+    def collect(self) -> Iterator[GaugeMetricFamily]:
+        gauge = GaugeMetricFamily("diffopt_jobs", "Jobs by status", labels=["status"])
+        counts = dict.fromkeys(JOB_STATUSES, 0)
+        try:
+            with session_scope(self.database_url) as s:
+                counts.update(dict(s.execute(select(Job.status, func.count()).group_by(Job.status)).all()))
+        except Exception:  # a scrape must not fail because the database is down; /readyz reports that
+            return
+        for status, n in counts.items():
+            gauge.add_metric([status], n)
+        yield gauge
+
+
+_collectors: dict[str, JobStatusCollector] = {}
+
+
+def register_job_collector(database_url: str) -> None:
+    if database_url not in _collectors:
+        _collectors[database_url] = JobStatusCollector(database_url)
+        REGISTRY.register(_collectors[database_url])
+
+
+async def middleware(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+    start = time.perf_counter()
+    status = 500
+    try:
+        response = await call_next(request)
+        status = response.status_code
+        return response
+    finally:
+        route = request.scope.get("route")
+        path = getattr(route, "path", "unmatched")
+        LATENCY.labels(request.method, path).observe(time.perf_counter() - start)
+        REQUESTS.labels(request.method, path, str(status)).inc()

@@ -1,0 +1,1 @@
+"""HTTP routes: jobs, artifacts, health and metrics."""

@@ -1,0 +1,134 @@
+"""Request and response bodies of the REST API (pydantic v2). Times are ISO 8601 UTC; progress is 0-100 %."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+BODY_MODELS = ("anny-canonical-22",)
+PRESETS = ("fast", "default", "best")
+EXPORTS = ("npz", "glb", "bvh", "report", "previews")
+JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
+
+JOB_EXAMPLE = {
+    "id": "3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c", "status": "running", "stage": "fit:guidance", "progress": 42.5,
+    "frames": 180, "queue_position": None, "attempts": 1,
+    "options": {"body_model": "anny-canonical-22", "preset": "default", "fps": None, "trim_start_s": None,
+                "trim_end_s": None, "exports": ["npz", "glb", "bvh", "report", "previews"]},
+    "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
+              "info": {"frames": 178, "fps": 23.976, "width": 960, "height": 540, "rotation": 0}},
+    "error": None, "created_at": "2026-12-16T17:00:00Z", "started_at": "2026-12-16T17:00:02Z",
+    "finished_at": None, "links": {"self": "/v1/jobs/3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c",
+                                   "artifacts": "/v1/jobs/3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c/artifacts"},
+}
+
+
+class JobOptions(BaseModel):
+    """Fit options, sent as form fields or as one JSON form field `options`; unknown names are rejected."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"preset": "fast", "exports": ["npz", "glb"]},
+        {"body_model": "anny-canonical-22", "fps": 30, "trim_start_s": 1.0, "trim_end_s": 6.5}]})
+
+    body_model: Literal["anny-canonical-22"] = "anny-canonical-22"
+    """Body model of the output skeleton."""
+    preset: Literal["fast", "default", "best"] = "default"
+    """Iteration preset of the fit."""
+    fps: float | None = Field(None, gt=0, le=240)
+    """Override of the input's frame rate (frames per second)."""
+    trim_start_s: float | None = Field(None, ge=0)
+    """Start of the part to process, seconds from the start."""
+    trim_end_s: float | None = Field(None, gt=0)
+    """End of the part to process, seconds from the start."""
+    exports: list[Literal["npz", "glb", "bvh", "report", "previews"]] = Field(default_factory=lambda: list(EXPORTS))
+    """Artifacts to produce; `npz` (motion.npz) is always produced."""
+
+    @field_validator("exports", mode="before")
+    @classmethod
+    def _split(cls, v: object) -> object:
+        if isinstance(v, str):
+            return [p.strip() for p in v.split(",") if p.strip()]
+        return v
+
+    @model_validator(mode="after")
+    def _check(self) -> JobOptions:
+        if self.trim_start_s is not None and self.trim_end_s is not None and self.trim_end_s <= self.trim_start_s:
+            raise ValueError(f"trim_end_s ({self.trim_end_s}) must be after trim_start_s ({self.trim_start_s})")
+        self.exports = sorted(set(self.exports) | {"npz"}, key=EXPORTS.index)
+        return self
+
+
+class InputRead(BaseModel):
+    kind: Literal["video", "bundle"]
+    name: str
+    size: int
+    sha256: str
+    info: dict
+
+
+class JobError(BaseModel):
+    code: str
+    message: str
+
+
+class JobRead(BaseModel):
+    """One job. `queue_position` counts queued jobs ahead (0 = next), null unless queued."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [JOB_EXAMPLE]})
+
+    id: str
+    status: JobStatus
+    stage: str | None
+    progress: float = Field(ge=0, le=100)
+    frames: int | None
+    queue_position: int | None
+    attempts: int
+    options: JobOptions
+    input: InputRead
+    error: JobError | None
+    created_at: dt.datetime
+    started_at: dt.datetime | None
+    finished_at: dt.datetime | None
+    links: dict[str, str]
+
+
+class JobList(BaseModel):
+    """A page of jobs, newest first; pass `next_cursor` as `cursor` for the next page (null: last page)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"items": [JOB_EXAMPLE], "next_cursor": None}]})
+
+    items: list[JobRead]
+    next_cursor: str | None
+
+
+class ArtifactRead(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "name": "motion.glb", "media_type": "model/gltf-binary", "size": 482133, "sha256": "5e" * 32,
+        "etag": '"' + "5e" * 32 + '"', "url": "/v1/jobs/3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c/artifacts/motion.glb"}]})
+
+    name: str
+    media_type: str
+    size: int
+    sha256: str
+    etag: str
+    url: str
+
+
+class ArtifactList(BaseModel):
+    items: list[ArtifactRead]
+
+
+class ProblemRead(BaseModel):
+    """RFC 9457 problem details."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "type": "https://diffopt.dev/problems/payload-too-large", "title": "Upload too large", "status": 413,
+        "detail": "the upload exceeds the limit of 524288000 bytes", "limit": 524288000}]})
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None

@@ -1,0 +1,212 @@
+"""Input file -> track bundle -> fit -> exports: what the worker (and `diffopt run`) call for one job.
+
+The input kind is told apart by content: a `.npz` track bundle is a ZIP archive (`PK\\x03\\x04`), anything else is
+treated as a video and sent through the video front-end (`diffopt_core.video.track`). Every artifact is written
+to a temporary name in `out_dir` and renamed into place (`os.replace`), so a reader never sees a partial file.
+Progress fractions are of the whole pipeline, 0..1; times (trim) are seconds from the input's first frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from diffopt_core.errors import CancelledError, ConfigError, DiffoptError
+from diffopt_core.io.bundle import TrackBundle, load_bundle
+
+ZIP_MAGIC = b"PK\x03\x04"
+EXPORTS = ("npz", "glb", "bvh", "report", "previews")
+MEDIA_TYPES = {".npz": "application/x-npz", ".glb": "model/gltf-binary", ".bvh": "application/x-bvh",
+               ".json": "application/json", ".png": "image/png", ".mp4": "video/mp4"}
+# Share of the progress bar each stage takes, video input / bundle input.
+SPANS_VIDEO = {"track": (0.0, 0.3), "fit": (0.3, 0.9), "export": (0.9, 1.0)}
+SPANS_BUNDLE = {"track": (0.0, 0.0), "fit": (0.0, 0.9), "export": (0.9, 1.0)}
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """What one job asks for; mirrors the service's job options."""
+
+    preset: str = "default"
+    """Fit iteration preset: fast, default or best."""
+    body_model: str = "anny-canonical-22"
+    """Body model of the output skeleton (the canonical 22-joint body is the only one)."""
+    fps: float | None = None
+    """Override of the input's frame rate, frames per second."""
+    trim_start_s: float | None = None
+    """Start of the processed part, seconds from the first frame."""
+    trim_end_s: float | None = None
+    """End of the processed part, seconds from the first frame."""
+    exports: tuple[str, ...] = EXPORTS
+    """Artifacts to write; motion.npz is always written."""
+    threads: int = 2
+    """torch intra-op threads of the fit."""
+    fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Nested FitConfig overrides passed to `fit_preset` (e.g. {"iters": {"warmup": 10}})."""
+
+
+@dataclass(frozen=True)
+class ArtifactFile:
+    """One file the pipeline wrote into `out_dir`."""
+
+    name: str
+    """File name (no directories), e.g. motion.glb."""
+    path: Path
+    """Where it is."""
+    media_type: str
+    """IANA media type."""
+
+
+@dataclass
+class PipelineProgress:
+    """A progress report: `stage` (track, fit:<stage>, export:<name>) and the overall fraction 0..1."""
+
+    stage: str
+    fraction: float
+    step: int = 0
+    total: int = 0
+    frames: int | None = None
+
+
+def detect_input_kind(path: Path) -> str:
+    """`bundle` for a ZIP (npz) archive, else `video`."""
+    with Path(path).open("rb") as fh:
+        return "bundle" if fh.read(4) == ZIP_MAGIC else "video"
+
+
+def _check_options(options: PipelineOptions) -> None:
+    unknown = sorted(set(options.exports) - set(EXPORTS))
+    if unknown:
+        raise ConfigError(f"unknown export(s) {unknown}; choose from {list(EXPORTS)}")
+    if options.body_model != "anny-canonical-22":
+        raise ConfigError(f"unknown body model {options.body_model!r}; the only one is 'anny-canonical-22'")
+    if options.fps is not None and not 0 < options.fps <= 240:
+        raise ConfigError(f"fps override {options.fps} is outside (0, 240]")
+
+
+def trim_bundle(bundle: TrackBundle, start_s: float | None, end_s: float | None) -> TrackBundle:
+    """Frames with start_s <= t < end_s (t = index / fps); at least 2 frames must remain."""
+    if start_s is None and end_s is None:
+        return bundle
+    T = bundle.num_frames
+    first = 0 if start_s is None else int(np.ceil(start_s * bundle.fps - 1e-9))
+    last = T if end_s is None else min(T, int(np.ceil(end_s * bundle.fps - 1e-9)))
+    if last - first < 2:
+        raise ConfigError(f"trim [{start_s}, {end_s}] s keeps {max(0, last - first)} of {T} frames at "
+                          f"{bundle.fps:g} fps; at least 2 are needed")
+    cut = {}
+    for f in dataclasses.fields(bundle):
+        value = getattr(bundle, f.name)
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == T and f.name != "body_shape":
+            cut[f.name] = value[first:last]
+    return dataclasses.replace(bundle, **cut)
+
+
+def _atomic(out_dir: Path, name: str, write: Callable[[Path], Any]) -> ArtifactFile:
+    final = out_dir / name
+    tmp = out_dir / f".tmp.{name}"  # keeps the suffix: some writers choose the format by it
+    try:
+        write(tmp)
+        os.replace(tmp, final)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return ArtifactFile(name, final, MEDIA_TYPES.get(final.suffix, "application/octet-stream"))
+
+
+def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[PipelineProgress], None],
+                should_cancel: Callable[[], bool]) -> tuple[TrackBundle, str]:
+    kind = detect_input_kind(input_path)
+    if kind == "bundle":
+        bundle = load_bundle(input_path)
+        if options.fps is not None:
+            bundle = dataclasses.replace(bundle, fps=float(options.fps))
+        return trim_bundle(bundle, options.trim_start_s, options.trim_end_s), kind
+    from diffopt_core.video.track import track_video  # the video front-end; imports cv2 / keypoint models
+
+    def on_track(done: int, total: int) -> None:
+        if should_cancel():
+            raise CancelledError("canceled during video tracking")
+        report(PipelineProgress("track", done / max(total, 1), done, total, total))
+
+    bundle = track_video(input_path, fps=options.fps, trim_start_s=options.trim_start_s,
+                         trim_end_s=options.trim_end_s, on_progress=on_track)
+    return bundle, kind
+
+
+def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = PipelineOptions(),
+                 on_progress: Callable[[PipelineProgress], None] | None = None,
+                 should_cancel: Callable[[], bool] | None = None) -> list[ArtifactFile]:
+    """Run one job; returns the artifacts written into `out_dir` (motion.npz first).
+
+    Raises DiffoptError subclasses for bad input (BundleError, VideoError, ConfigError) and CancelledError when
+    `should_cancel()` turned true at a check point.
+    """
+    from diffopt_core.fit import fit, fit_preset
+    from diffopt_core.io.motion import save_motion
+    from diffopt_core.prior import load_default_prior
+
+    _check_options(options)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cancel = should_cancel or (lambda: False)
+    spans = SPANS_VIDEO if detect_input_kind(input_path) == "video" else SPANS_BUNDLE
+
+    def report(p: PipelineProgress) -> None:
+        lo, hi = spans[p.stage.split(":")[0]]
+        if on_progress is not None:
+            on_progress(dataclasses.replace(p, fraction=lo + (hi - lo) * min(max(p.fraction, 0.0), 1.0)))
+
+    bundle, kind = _load_input(Path(input_path), options, report, cancel)
+    config = fit_preset(options.preset, threads=options.threads, **options.fit_overrides)
+    frames = bundle.num_frames
+    result = fit(bundle, config, prior=load_default_prior(),
+                 on_progress=lambda p: report(PipelineProgress(f"fit:{p.stage}", p.fraction, p.step, p.total,
+                                                               frames)),
+                 should_cancel=cancel)
+    motion = result.motion
+    artifacts = [_atomic(out_dir, "motion.npz", lambda p: save_motion(motion, p))]
+    wanted = [e for e in EXPORTS if e in options.exports and e != "npz"]
+    for i, export in enumerate(wanted):
+        if cancel():
+            raise CancelledError("canceled while writing the exports")
+        report(PipelineProgress(f"export:{export}", i / len(wanted), i, len(wanted), frames))
+        artifacts.extend(_export(export, motion, result.report, out_dir, Path(input_path), kind, options))
+    report(PipelineProgress("export:done", 1.0, len(wanted), len(wanted), frames))
+    return artifacts
+
+
+def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_path: Path, kind: str,
+            options: PipelineOptions) -> list[ArtifactFile]:
+    if export == "glb":
+        from diffopt_core.io.glb import export_glb
+        return [_atomic(out_dir, "motion.glb", lambda p: export_glb(motion, p))]
+    if export == "bvh":
+        from diffopt_core.io.bvh_writer import export_bvh
+        return [_atomic(out_dir, "motion.bvh", lambda p: export_bvh(motion, p))]
+    if export == "report":
+        doc = {"input_kind": kind, "options": dataclasses.asdict(options), "fit": fit_report}
+        text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)
+        return [_atomic(out_dir, "report.json", lambda p: p.write_text(text))]
+    if export == "previews":
+        from diffopt_core.io.previews import plot_trajectory_png, write_overlay_video
+        video = input_path if kind == "video" and options.trim_start_s is None else None
+        return [_atomic(out_dir, "trajectory.png", lambda p: plot_trajectory_png(motion, p)),
+                _atomic(out_dir, "overlay.mp4", lambda p: write_overlay_video(motion, p, video=video))]
+    raise DiffoptError(f"unknown export {export!r}")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")

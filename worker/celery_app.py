@@ -1,0 +1,55 @@
+"""The worker's Celery app: `celery -A worker.celery_app worker --concurrency 1`.
+
+Settings (app.celery_config): acks late + reject on worker lost, attempts counted in the database, prefetch 1,
+Redis visibility timeout above the hard time limit, soft < hard time limits, child recycling. Each worker main
+process runs the reaper (worker.reaper) at start-up and every `reaper_interval_s`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+
+from celery import Celery, signals
+
+from app.celery_config import celery_conf
+from app.settings import get_settings
+
+log = logging.getLogger("diffopt.worker")
+
+
+def create_celery() -> Celery:
+    settings = get_settings()
+    celery = Celery("diffopt-worker")
+    celery.conf.update(celery_conf(settings))
+    celery.conf.include = ["worker.tasks"]
+    return celery
+
+
+app = create_celery()
+
+
+@signals.worker_process_init.connect
+def _limit_threads(**_: object) -> None:
+    from worker.runtime import set_torch_threads
+
+    set_torch_threads(get_settings().torch_threads)
+
+
+@signals.worker_ready.connect
+def _start_reaper(**_: object) -> None:
+    from worker.reaper import reap_forever
+
+    stop = threading.Event()
+    thread = threading.Thread(target=reap_forever, args=(get_settings(), stop), name="diffopt-reaper", daemon=True)
+    thread.start()
+    app.conf.diffopt_reaper_stop = stop
+    log.info("reaper started in pid %d", os.getpid())
+
+
+@signals.worker_shutdown.connect
+def _stop_reaper(**_: object) -> None:
+    stop = getattr(app.conf, "diffopt_reaper_stop", None)
+    if stop is not None:
+        stop.set()

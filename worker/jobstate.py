@@ -1,0 +1,121 @@
+"""State transitions of a job row, as the worker sees them. Every write is conditional on the row still being
+this worker's (status running, same host and pid), so a reaped or canceled job is never overwritten."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import socket
+from dataclasses import dataclass
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from app.db.models import Artifact, ArtifactBlob, Job, utcnow
+from app.settings import Settings
+from diffopt_core.pipeline import ArtifactFile
+
+HOST = socket.gethostname()
+
+
+@dataclass(frozen=True)
+class Claim:
+    job_id: str
+    attempt: int
+    input_key: str
+    options: dict
+
+
+def pid_alive(pid: int | None) -> bool:
+    if not pid:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def is_lost(job: Job, settings: Settings) -> bool:
+    """A running job whose worker is gone: same host and dead pid, or a heartbeat older than the timeout."""
+    if job.status != "running":
+        return False
+    if job.worker_host == HOST and not pid_alive(job.worker_pid):
+        return True
+    beat = job.heartbeat_at or job.started_at
+    return beat is None or (utcnow() - beat).total_seconds() > settings.heartbeat_timeout_s
+
+
+def end_job(session: Session, job: Job, status: str, code: str | None, message: str | None) -> None:
+    job.status, job.error_code, job.error_message, job.finished_at = status, code, message, utcnow()
+    job.worker_pid = None
+
+
+def claim(session: Session, job_id: str, settings: Settings) -> Claim | None:
+    """Mark the job running for this process, or return None (ended, running elsewhere, attempts used up)."""
+    job = session.scalar(select(Job).where(Job.id == job_id).with_for_update())
+    if job is None or job.status in ("succeeded", "failed", "canceled"):
+        return None
+    if job.cancel_requested:
+        end_job(session, job, "canceled", "canceled", "canceled by the owner")
+        session.commit()
+        return None
+    if job.status == "running" and not is_lost(job, settings):
+        return None
+    if job.attempts >= settings.max_attempts:
+        end_job(session, job, "failed", "worker_lost",
+                f"the job was started {job.attempts} times and its worker died each time "
+                f"(limit {settings.max_attempts}); it may need more memory or time than a worker has")
+        session.commit()
+        return None
+    now = utcnow()
+    won = session.execute(
+        update(Job).where(Job.id == job_id, Job.status == job.status, Job.attempts == job.attempts)
+        .values(status="running", attempts=job.attempts + 1, started_at=now, heartbeat_at=now, worker_host=HOST,
+                worker_pid=os.getpid(), stage="starting", progress=0.0, error_code=None, error_message=None)
+    ).rowcount
+    session.commit()
+    if not won:
+        return None
+    return Claim(job_id, job.attempts + 1, job.input_key or "", dict(job.options))
+
+
+def _mine(job_id: str):  # noqa: ANN202
+    return (Job.id == job_id, Job.status == "running", Job.worker_host == HOST, Job.worker_pid == os.getpid())
+
+
+def heartbeat(session: Session, job_id: str, stage: str | None, fraction: float, frames: int | None) -> tuple[bool, bool]:
+    """Write progress; returns (still ours, cancel requested)."""
+    values = {"heartbeat_at": utcnow(), "progress": min(max(fraction, 0.0), 1.0)}
+    if stage:
+        values["stage"] = stage
+    if frames:
+        values["frames"] = frames
+    ours = session.execute(update(Job).where(*_mine(job_id)).values(**values)).rowcount == 1
+    session.commit()
+    cancel = bool(session.scalar(select(Job.cancel_requested).where(Job.id == job_id)))
+    session.rollback()
+    return ours, cancel
+
+
+def finish(session: Session, job_id: str, status: str, code: str | None = None, message: str | None = None,
+           artifacts: list[ArtifactFile] = ()) -> bool:
+    """Record the outcome (and the artifacts, in the same transaction); False if the job is no longer ours."""
+    job = session.scalar(select(Job).where(*_mine(job_id)).with_for_update())
+    if job is None:
+        session.rollback()
+        return False
+    for art in artifacts:
+        data = art.path.read_bytes()
+        digest = hashlib.sha256(data).hexdigest()
+        if session.get(ArtifactBlob, digest) is None:
+            session.add(ArtifactBlob(key=digest, size=len(data), data=data))
+        session.add(Artifact(job_id=job_id, name=art.name, media_type=art.media_type, size=len(data),
+                             sha256=digest, storage_key=digest))
+    end_job(session, job, status, code, message)
+    if status == "succeeded":
+        job.progress, job.stage = 1.0, "done"
+    session.commit()
+    return True

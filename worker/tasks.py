@@ -1,0 +1,133 @@
+"""The job task: claim the row, run the pipeline with a heartbeat thread, store the outcome.
+
+Outcomes are database states, so the task itself returns normally (and is acked) for succeeded, failed and
+canceled jobs. Only transient database errors while claiming are retried by Celery; a bad input fails once with
+the core's machine-readable code (BundleError -> invalid_bundle, VideoError -> invalid_video, ...).
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import threading
+from pathlib import Path
+
+from celery.exceptions import SoftTimeLimitExceeded
+from sqlalchemy.exc import OperationalError
+
+from app.celery_config import TASK_NAME
+from app.db.session import get_sessionmaker
+from app.settings import Settings, get_settings
+from app.storage import make_upload_store
+from diffopt_core.errors import CancelledError, DiffoptError
+from diffopt_core.pipeline import PipelineOptions
+from worker import jobstate
+from worker.celery_app import app
+from worker.runtime import load_callable, set_torch_threads
+
+log = logging.getLogger("diffopt.worker")
+
+
+class Heartbeat(threading.Thread):
+    """Writes the latest progress and the heartbeat every interval; reads the cancel flag back."""
+
+    def __init__(self, settings: Settings, job_id: str) -> None:
+        super().__init__(name=f"heartbeat-{job_id[:8]}", daemon=True)
+        self.settings, self.job_id = settings, job_id
+        self.stage: str | None = "starting"
+        self.fraction, self.frames = 0.0, None
+        self.cancel = threading.Event()
+        self.lost = False
+        self._halt = threading.Event()
+
+    def update(self, progress: object) -> None:
+        self.stage = getattr(progress, "stage", self.stage)
+        self.fraction = float(getattr(progress, "fraction", self.fraction))
+        self.frames = getattr(progress, "frames", None) or self.frames
+
+    def beat(self) -> None:
+        session = get_sessionmaker(self.settings.resolved_database_url)()
+        try:
+            ours, cancel = jobstate.heartbeat(session, self.job_id, self.stage, self.fraction, self.frames)
+        finally:
+            session.close()
+        if not ours:
+            self.lost = True
+        if cancel or not ours:
+            self.cancel.set()
+
+    def run(self) -> None:
+        while not self._halt.wait(self.settings.heartbeat_interval_s):
+            try:
+                self.beat()
+            except Exception:
+                log.exception("heartbeat of job %s failed", self.job_id)
+
+    def stop(self) -> None:
+        self._halt.set()
+
+
+def _options(raw: dict, settings: Settings) -> PipelineOptions:
+    return PipelineOptions(preset=raw.get("preset", "default"), body_model=raw.get("body_model", "anny-canonical-22"),
+                           fps=raw.get("fps"), trim_start_s=raw.get("trim_start_s"), trim_end_s=raw.get("trim_end_s"),
+                           exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads)
+
+
+@app.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
+def run_job(self, job_id: str) -> str:  # noqa: ANN001
+    settings = get_settings()
+    session = get_sessionmaker(settings.resolved_database_url)()
+    try:
+        claim = jobstate.claim(session, job_id, settings)
+    finally:
+        session.close()
+    if claim is None:
+        log.info("job %s: nothing to do (ended, canceled, or running elsewhere)", job_id)
+        return "skipped"
+    log.info("job %s: attempt %d", job_id, claim.attempt)
+    outcome = execute(settings, claim)
+    log.info("job %s: %s", job_id, outcome)
+    return outcome
+
+
+def execute(settings: Settings, claim: jobstate.Claim) -> str:
+    set_torch_threads(settings.torch_threads)
+    store = make_upload_store(settings)
+    beat = Heartbeat(settings, claim.job_id)
+    beat.start()
+    out_dir = Path(tempfile.mkdtemp(prefix=f"diffopt-{claim.job_id[:8]}-"))
+    status, code, message, artifacts = "failed", "internal_error", "", []
+    try:
+        pipeline = load_callable(settings.pipeline)
+        with store.materialize(claim.input_key) as input_path:
+            artifacts = pipeline(input_path, out_dir, _options(claim.options, settings),
+                                 on_progress=beat.update, should_cancel=beat.cancel.is_set)
+        status, code, message = "succeeded", None, None
+    except CancelledError as exc:
+        status, code, message = "canceled", "canceled", str(exc) or "canceled by the owner"
+    except DiffoptError as exc:
+        status, code, message = "failed", exc.code, str(exc)
+    except SoftTimeLimitExceeded:
+        status, code, message = "failed", "time_limit", f"the job ran past its time limit of {settings.soft_time_limit_s:.0f} s"
+    except FileNotFoundError as exc:
+        status, code, message = "failed", "input_missing", f"the uploaded input is gone from the store: {exc}"
+    except Exception as exc:
+        log.exception("job %s crashed", claim.job_id)
+        status, code, message = "failed", "internal_error", f"{exc.__class__.__name__}: {exc}"[:2000]
+    finally:
+        beat.stop()
+    try:
+        if beat.lost:
+            return "lost"
+        session = get_sessionmaker(settings.resolved_database_url)()
+        try:
+            if not jobstate.finish(session, claim.job_id, status, code, message, artifacts if status == "succeeded" else []):
+                return "lost"
+        finally:
+            session.close()
+        if settings.upload_retention_s <= 0 and claim.input_key:
+            store.delete(claim.input_key)
+        return status
+    finally:
+        shutil.rmtree(out_dir, ignore_errors=True)
