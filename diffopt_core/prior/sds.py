@@ -1,0 +1,117 @@
+"""Score distillation with the trained x0 denoiser (paper Eq. 3; method.md "SDS"): the core's `MotionPrior`.
+
+The motion (T, 22, 3), +Y-up world, metres, at any fps, is resampled to 20 fps, turned into normalised features
+(T20-1, 137), cut into random windows, noised to x_t at t in [t_min, t_max], denoised without gradient to
+x0_hat (one call, or a few DDIM steps), and scored by 0.5 * w(t) * ||x - stopgrad(x0_hat)||^2, averaged over
+windows, frames and features. Its gradient w.r.t. x is w(t) (x - x0_hat) / N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from diffopt_core.errors import ConfigError
+from diffopt_core.prior.checkpoint import PriorModel, load_checkpoint
+from diffopt_core.prior.features import joints_to_features, resample_to_fps
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "prior.pt"
+WEIGHTINGS = ("constant", "sigma")
+
+
+@dataclass(frozen=True)
+class SDSConfig:
+    """How the SDS loss samples windows, timesteps and its x0 target."""
+
+    t_min: int = 50
+    """Smallest diffusion step drawn (0..999)."""
+    t_max: int = 400
+    """Largest diffusion step drawn (inclusive)."""
+    weighting: str = "constant"
+    """w(t): 'constant' (1) or 'sigma' (sqrt(1 - alpha_bar_t), down-weights small t)."""
+    window: int = 120
+    """Window length in frames at 20 fps (clamped to the denoiser's max_frames; shorter motions use all frames)."""
+    windows_per_step: int = 2
+    """Windows (each with its own t and noise) per loss evaluation."""
+    ddim_steps: int = 1
+    """Denoiser calls for the x0 target: 1 = one-step SDS; n > 1 = n-step DDIM from x_t down to t = 0 (COIN)."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.t_min <= self.t_max <= 999:
+            raise ConfigError(f"need 0 <= t_min <= t_max <= 999, got t_min={self.t_min}, t_max={self.t_max}")
+        if self.weighting not in WEIGHTINGS:
+            raise ConfigError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+        if self.window < 2 or self.windows_per_step < 1 or self.ddim_steps < 1:
+            raise ConfigError("window must be >= 2, windows_per_step >= 1 and ddim_steps >= 1")
+
+
+class DiffusionPrior:
+    """A trained motion diffusion model used as an SDS prior; implements `prior.interface.MotionPrior`."""
+
+    def __init__(self, model: PriorModel, config: SDSConfig | None = None, name: str | None = None) -> None:
+        self.model = model
+        self.config = config or SDSConfig()
+        groups = "+".join(model.meta.get("groups", [])) or "unknown-data"
+        self.name = name or f"diffopt-mdm-pos137-{groups}"
+
+    def with_config(self, config: SDSConfig) -> DiffusionPrior:
+        return DiffusionPrior(self.model, config, self.name)
+
+    def _denoise(self, x_t: Tensor, t: Tensor) -> Tensor:
+        return self.model.denoiser(x_t, t)
+
+    def normalised_features(self, joints_world: Tensor, fps: float) -> Tensor:
+        """(T, 22, 3) at `fps` -> (T20 - 1, 137) normalised features at 20 fps, differentiable."""
+        j20 = resample_to_fps(joints_world, fps)
+        if j20.shape[0] < 3:
+            raise ConfigError(f"motion too short for the prior: {joints_world.shape[0]} frames at {fps} fps gives "
+                              f"{j20.shape[0]} frames at 20 fps, need at least 3")
+        feats = joints_to_features(j20)
+        mean, std = self.model.mean.to(feats), self.model.std.to(feats)
+        return (feats - mean) / std
+
+    def sds_loss(self, joints_world: Tensor, fps: float, generator: torch.Generator) -> Tensor:
+        """Scalar SDS loss; see the module docstring. Randomness comes only from `generator` (a CPU generator)."""
+        cfg = self.config
+        x = self.normalised_features(joints_world, fps)
+        n = x.shape[0]
+        L = min(cfg.window, self.model.denoiser.config.max_frames, n)
+        K = cfg.windows_per_step
+        starts = torch.randint(0, n - L + 1, (K,), generator=generator)
+        t = torch.randint(cfg.t_min, cfg.t_max + 1, (K,), generator=generator)
+        noise = torch.randn((K, L, x.shape[1]), generator=generator)
+        idx = starts[:, None] + torch.arange(L)[None]
+        batch = x[idx.to(x.device)]  # (K, L, 137)
+        denoiser = self.model.denoiser
+        dev = next(denoiser.parameters()).device
+        with torch.no_grad():
+            x32 = batch.detach().to(dev, torch.float32)
+            x_t = self.model.diffusion.q_sample(x32, t.to(dev), noise.to(dev))
+            x0_hat = self.model.diffusion.ddim_x0(self._denoise, x_t, t.to(dev), cfg.ddim_steps)
+            x0_hat = x0_hat.to(batch)
+        if cfg.weighting == "sigma":
+            w = self.model.diffusion.s[t].to(batch).reshape(K, 1, 1)
+        else:
+            w = torch.ones((K, 1, 1), dtype=batch.dtype, device=batch.device)
+        return 0.5 * (w * (batch - x0_hat).pow(2)).mean()
+
+
+@lru_cache(maxsize=4)
+def _load(path: str) -> PriorModel:
+    return load_checkpoint(path)
+
+
+def load_prior(path: str | Path, config: SDSConfig | None = None) -> DiffusionPrior:
+    """A `DiffusionPrior` from a checkpoint file (the weights are cached per path)."""
+    return DiffusionPrior(_load(str(Path(path).resolve())), config)
+
+
+def load_default_prior(config: SDSConfig | None = None) -> DiffusionPrior | None:
+    """The shipped checkpoint (diffopt_core/prior/checkpoints/prior.pt), or None when it is absent."""
+    if not DEFAULT_CHECKPOINT.is_file():
+        return None
+    return load_prior(DEFAULT_CHECKPOINT, config)

@@ -1,0 +1,188 @@
+"""Training loop of the motion prior: x0-MSE on random windows of normalised features, AdamW, EMA weights.
+
+Data augmentation: every training clip also enters mirrored (left/right swapped, x -> -x). A random yaw would be
+a no-op: the features are yaw-invariant by construction (tests/test_prior_features.py checks it).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from diffopt_core.errors import ConfigError
+from diffopt_core.prior.checkpoint import save_checkpoint
+from diffopt_core.prior.dataset import (WindowSampler, clip_features, feature_stats, load_clips, split_clips)
+from diffopt_core.prior.denoiser import Denoiser, DenoiserConfig, parameter_count
+from diffopt_core.prior.diffusion import Diffusion
+
+VAL_T = (10, 100, 300, 500, 700, 900)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of one training run."""
+
+    steps: int = 100_000
+    """Upper bound on optimiser steps."""
+    minutes: float | None = None
+    """Wall-clock limit; training stops at whichever of steps / minutes comes first."""
+    batch: int = 32
+    """Windows per batch."""
+    window: int = 120
+    """Window length in frames at 20 fps."""
+    short_window_prob: float = 0.25
+    """Fraction of batches that use a shorter random length in [16, window], so short motions are in-distribution."""
+    lr: float = 4e-4
+    """Peak AdamW learning rate (linear warm-up, then cosine decay towards 10% over `steps` or `minutes`)."""
+    warmup: int = 300
+    """Warm-up steps."""
+    weight_decay: float = 0.01
+    """AdamW weight decay."""
+    ema_decay: float = 0.999
+    """Exponential moving average of the weights (the EMA weights are the ones saved)."""
+    seed: int = 0
+    """Seeds initialisation, windows, timesteps and noise."""
+    val_fraction: float = 0.05
+    """Share of clips held out (by a hash of the clip name)."""
+    val_windows: int = 64
+    """Fixed held-out windows used for validation."""
+    eval_every: int = 250
+    """Validation / log period in steps."""
+    checkpoint_minutes: float = 5.0
+    """Write `out/prior.pt` at least this often."""
+    threads: int = 2
+    """torch intra-op threads."""
+    groups: tuple[str, ...] | None = None
+    """Data groups to train on (e.g. ('cmu',)); None = all."""
+    denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
+    """Network size."""
+
+
+def _lr_factor(progress: float, step: int, warmup: int) -> float:
+    if step < warmup:
+        return (step + 1) / warmup
+    return 0.1 + 0.45 * (1 + math.cos(math.pi * min(progress, 1.0)))
+
+
+@torch.no_grad()
+def validation_loss(model: Denoiser, diffusion: Diffusion, windows: torch.Tensor, ts: tuple[int, ...],
+                    seed: int = 1234) -> dict[int, float]:
+    """Mean x0-MSE (normalised features) of `model` on fixed windows at each t, with fixed noise."""
+    was_training = model.training
+    model.eval()
+    g = torch.Generator().manual_seed(seed)
+    noise = torch.randn(windows.shape, generator=g)
+    out = {}
+    for t in ts:
+        tb = torch.full((windows.shape[0],), t, dtype=torch.long)
+        x0 = model(diffusion.q_sample(windows, tb, noise), tb)
+        out[t] = float((x0 - windows).pow(2).mean())
+    model.train(was_training)
+    return out
+
+
+def _plot(history: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    steps = [h["step"] for h in history]
+    ax.plot(steps, [h["train"] for h in history], label="train x0-MSE (mean of last period)")
+    ax.plot(steps, [h["val_mean"] for h in history], label="held-out x0-MSE (EMA, mean over t)")
+    ax.set_xlabel("step"); ax.set_ylabel("loss (normalised features)"); ax.set_yscale("log")
+    ax.grid(alpha=0.3); ax.legend()
+    fig.tight_layout(); fig.savefig(path, dpi=100); plt.close(fig)
+
+
+def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = "",
+          progress: bool = True) -> dict[str, Any]:
+    """Train on the archive `data`, writing prior.pt, history.json and loss_curve.png into `out`."""
+    if cfg.window > cfg.denoiser.max_frames or cfg.window < 16:
+        raise ConfigError(f"window must be in [16, {cfg.denoiser.max_frames}], got {cfg.window}")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    train_clips, held = split_clips(load_clips(data, cfg.groups), cfg.val_fraction)
+    tr_feats = clip_features(train_clips, mirror=True)
+    mean, std = feature_stats(tr_feats)
+    sampler = WindowSampler(tr_feats, mean, std)
+    val_sampler = WindowSampler(clip_features(held, mirror=False), mean, std)
+    val_windows = val_sampler.sample(np.random.default_rng(999), cfg.val_windows, cfg.window)
+    model = Denoiser(cfg.denoiser)
+    ema = copy.deepcopy(model).eval()
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    diffusion = Diffusion()
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    val_untrained = validation_loss(model, diffusion, val_windows, VAL_T)
+    meta: dict[str, Any] = {
+        "command": command, "config": json.loads(json.dumps(asdict(cfg), default=list)),
+        "params": parameter_count(model), "train_clips": len(train_clips), "held_out_clips": len(held),
+        "train_frames": int(sum(len(c.joints) for c in train_clips)), "groups": sorted({c.group for c in train_clips}),
+        "licences": sorted({c.licence for c in train_clips}), "val_untrained": val_untrained, "window": cfg.window,
+        "threads": cfg.threads, "seed": cfg.seed,
+    }
+    held_names = [c.name for c in held]
+    history: list[dict[str, Any]] = []
+    t0 = time.monotonic()
+    last_ckpt, running, step = t0, [], 0
+    bar = tqdm(total=cfg.steps, disable=not progress, desc="prior train", mininterval=5.0)
+
+    def save(final: bool) -> None:
+        meta.update(steps=step, wall_s=round(time.monotonic() - t0, 1), final=final,
+                    val_ema=validation_loss(ema, diffusion, val_windows, VAL_T))
+        save_checkpoint(out / "prior.pt", ema, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
+                        half=True)
+        (out / "history.json").write_text(json.dumps({"meta": meta, "history": history}, indent=1))
+        if history:
+            _plot(history, out / "loss_curve.png")
+
+    model.train()
+    while step < cfg.steps:
+        elapsed_min = (time.monotonic() - t0) / 60
+        if cfg.minutes is not None and elapsed_min >= cfg.minutes:
+            break
+        frac = step / cfg.steps if cfg.minutes is None else max(step / cfg.steps, elapsed_min / cfg.minutes)
+        for gparam in opt.param_groups:
+            gparam["lr"] = cfg.lr * _lr_factor(frac, step, cfg.warmup)
+        length = cfg.window
+        if rng.random() < cfg.short_window_prob:
+            length = int(rng.integers(16, cfg.window + 1))
+        x0 = sampler.sample(rng, cfg.batch, length)
+        t = torch.from_numpy(rng.integers(0, diffusion.num_steps, size=cfg.batch))
+        noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32))
+        loss = (model(diffusion.q_sample(x0, t, noise), t) - x0).pow(2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        with torch.no_grad():
+            d = min(cfg.ema_decay, (1 + step) / (10 + step))
+            for pe, pm in zip(ema.parameters(), model.parameters()):
+                pe.mul_(d).add_(pm.detach(), alpha=1 - d)
+        running.append(float(loss.detach()))
+        step += 1
+        bar.update(1)
+        if step % cfg.eval_every == 0:
+            val = validation_loss(ema, diffusion, val_windows, VAL_T)
+            history.append({"step": step, "minutes": round((time.monotonic() - t0) / 60, 2),
+                            "train": float(np.mean(running)), "val": val, "val_mean": float(np.mean(list(val.values())))})
+            bar.set_postfix(train=f"{history[-1]['train']:.3f}", val=f"{history[-1]['val_mean']:.3f}")
+            running = []
+        if time.monotonic() - last_ckpt > cfg.checkpoint_minutes * 60:
+            save(final=False)
+            last_ckpt = time.monotonic()
+    bar.close()
+    save(final=True)
+    return meta
