@@ -4,14 +4,16 @@ The archive (built by the mocap pipeline, e.g. `runs/mocap20.npz`) holds `joints
 joints (+Y up, metres, 20 fps, all clips concatenated), `clip_offsets` (C+1,), `clip_names`, `clip_groups`
 ('bandai' | 'cmu'), `clip_licences` and `fps`.
 
-Validation split: a clip is held out when the first 8 hex digits of sha1(clip name), as an integer, mod 1000 are
-below 1000 * val_fraction. It depends only on the name, so it is the same on every machine and does not shift
-when clips are added.
+Validation split: a clip is held out when the first 8 hex digits of sha1(split_key(clip name)), as an integer,
+mod 1000 are below 1000 * val_fraction. It depends only on the name, so it is the same on every machine and does
+not shift when clips are added. The key is the name itself except for the CMU salsa files, where NN and NN+15 are
+the two partners of one take (shared/data/mocap/cmu/PROVENANCE.md) and share a key, so a take is never split.
 """
 
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,9 +36,21 @@ class Clip:
     joints: np.ndarray  # (T, 22, 3)
 
 
+_SALSA = re.compile(r"^(cmu/acrnn_dance/salsa/)(\d+)(\.bvh.*)$")
+
+
+def split_key(name: str) -> str:
+    """The name that decides a clip's split (partners of one salsa take share one)."""
+    m = _SALSA.match(name)
+    if m is None:
+        return name
+    n = (int(m.group(2)) - 1) % 15 + 1
+    return f"{m.group(1)}{n:02d}{m.group(3)}"
+
+
 def is_held_out(name: str, val_fraction: float) -> bool:
     """The deterministic by-clip validation rule described in the module docstring."""
-    h = int(hashlib.sha1(name.encode("utf-8")).hexdigest()[:8], 16)
+    h = int(hashlib.sha1(split_key(name).encode("utf-8")).hexdigest()[:8], 16)
     return h % 1000 < round(1000 * val_fraction)
 
 

@@ -1,0 +1,118 @@
+"""Denoiser, diffusion schedule, data split, window sampling, checkpoints, and a tiny training run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from diffopt_core.errors import ConfigError, FormatError
+from diffopt_core.prior.checkpoint import load_checkpoint, save_checkpoint
+from diffopt_core.prior.dataset import Clip, WindowSampler, is_held_out, load_clips, split_clips
+from diffopt_core.prior.denoiser import Denoiser, DenoiserConfig
+from diffopt_core.prior.diffusion import Diffusion, cosine_alpha_bar
+from diffopt_core.prior.synthetic import walking_motion
+from diffopt_core.prior.train import TrainConfig, train
+
+TINY = DenoiserConfig(width=32, layers=1, heads=2, max_frames=64)
+
+
+def _archive(path: Path, n: int = 24) -> Path:
+    rng = np.random.default_rng(0)
+    js = [walking_motion(int(rng.integers(50, 120)), speed=float(rng.uniform(0.6, 1.8)),
+                         turn_rate=float(rng.uniform(-0.5, 0.5)), yaw0=float(rng.uniform(-3, 3))).numpy()
+          for _ in range(n)]
+    off = np.concatenate([[0], np.cumsum([len(j) for j in js])]).astype(np.int64)
+    np.savez(path, joints=np.concatenate(js), clip_offsets=off, clip_names=np.array([f"syn/{i}" for i in range(n)]),
+             clip_groups=np.array(["cmu" if i % 2 else "bandai" for i in range(n)]),
+             clip_licences=np.array(["synthetic"] * n), fps=np.float64(20.0))
+    return path
+
+
+def test_denoiser_shapes_and_window_limit() -> None:
+    m = Denoiser(TINY)
+    x = torch.randn(3, 40, 137)
+    assert m(x, torch.tensor([0, 500, 999])).shape == (3, 40, 137)
+    with pytest.raises(ConfigError, match="max_frames=64"):
+        m(torch.randn(1, 65, 137), torch.tensor([1]))
+
+
+def test_cosine_schedule_runs_from_clean_to_noise() -> None:
+    ab = cosine_alpha_bar()
+    assert ab.shape == (1000,)
+    assert (ab[1:] < ab[:-1]).all()
+    assert ab[0] > 0.999 and ab[-1] < 1e-6
+    d = Diffusion()
+    torch.testing.assert_close(d.a ** 2 + d.s ** 2, torch.ones(1000))
+
+
+def test_ddim_with_an_oracle_recovers_x0() -> None:
+    d = Diffusion()
+    x0 = torch.randn(2, 10, 137)
+    x_t = d.q_sample(x0, torch.tensor([700, 300]), torch.randn_like(x0))
+    calls = []
+
+    def oracle(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        calls.append(t.clone())
+        return x0
+    torch.testing.assert_close(d.ddim_x0(oracle, x_t, torch.tensor([700, 300]), 4), x0)
+    assert len(calls) == 4 and calls[-1].tolist() == [0, 0]
+
+
+def test_split_is_by_clip_deterministic_and_disjoint() -> None:
+    clips = [Clip(f"bandai/clip_{i}.bvh", "bandai", "", np.zeros((30, 22, 3), np.float32)) for i in range(400)]
+    train_c, held = split_clips(clips, 0.05)
+    assert {c.name for c in train_c}.isdisjoint({c.name for c in held})
+    assert 5 <= len(held) <= 40
+    assert [c.name for c in held] == [c.name for c in clips if is_held_out(c.name, 0.05)]
+    with pytest.raises(ConfigError, match="val_fraction"):
+        split_clips(clips, 0.7)
+
+
+def test_windows_never_straddle_two_clips() -> None:
+    feats = [np.full((n, 137), float(i), np.float32) for i, n in enumerate((20, 5, 50))]
+    s = WindowSampler(feats, np.zeros(137, np.float32), np.ones(137, np.float32))
+    w = s.sample(np.random.default_rng(0), 200, 10)
+    assert w.shape == (200, 10, 137)
+    assert (w[:, :, 0] == w[:, :1, 0]).all()  # one clip per window
+    assert set(w[:, 0, 0].tolist()) == {0.0, 2.0}  # the 5-frame clip cannot hold a 10-frame window
+    with pytest.raises(ConfigError, match="no clip has 60 frames"):
+        s.sample(np.random.default_rng(0), 1, 60)
+
+
+def test_checkpoint_round_trip_and_bad_files(tmp_path: Path) -> None:
+    m = Denoiser(TINY)
+    save_checkpoint(tmp_path / "p.pt", m, torch.zeros(137), torch.ones(137), ["a", "b"], {"steps": 3}, half=True)
+    loaded = load_checkpoint(tmp_path / "p.pt")
+    assert loaded.held_out == ["a", "b"] and loaded.meta["steps"] == 3
+    x, t = torch.randn(1, 8, 137), torch.tensor([100])
+    torch.testing.assert_close(loaded.denoiser(x, t), m.eval()(x, t), atol=2e-2, rtol=2e-2)
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(FormatError, match="bad.pt"):
+        load_checkpoint(tmp_path / "bad.pt")
+    with pytest.raises(FormatError, match="not found"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_archive_errors(tmp_path: Path) -> None:
+    np.savez(tmp_path / "x.npz", joints=np.zeros((3, 22, 3)))
+    with pytest.raises(FormatError, match="lacks keys"):
+        load_clips(tmp_path / "x.npz")
+    with pytest.raises(ConfigError, match="unknown groups"):
+        load_clips(_archive(tmp_path / "a.npz", 4), ("nope",))
+
+
+def test_training_reduces_held_out_loss_on_tiny_data(tmp_path: Path) -> None:
+    data = _archive(tmp_path / "syn.npz")
+    cfg = TrainConfig(steps=120, batch=8, window=32, warmup=10, lr=2e-3, eval_every=40, val_fraction=0.15,
+                      val_windows=16, threads=1, seed=3, denoiser=TINY)
+    meta = train(data, tmp_path / "out", cfg, progress=False)
+    before, after = np.mean(list(meta["val_untrained"].values())), np.mean(list(meta["val_ema"].values()))
+    assert after < 0.6 * before, (before, after)
+    assert meta["steps"] == 120
+    for name in ("prior.pt", "history.json", "loss_curve.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    held = load_checkpoint(tmp_path / "out" / "prior.pt").held_out
+    assert held and all(is_held_out(n, 0.15) for n in held)
