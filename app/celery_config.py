@@ -16,11 +16,19 @@ from app.settings import Settings
 TASK_NAME = "diffopt.run_job"
 
 
+def transport_options(settings: Settings) -> dict[str, Any]:
+    url = settings.resolved_broker_url
+    if url.startswith(("sqla+", "sqlalchemy+")):
+        # kombu passes these to create_engine; SQLite waits for the writer lock instead of failing at once.
+        return {"connect_args": {"timeout": 30}} if "sqlite" in url else {}
+    return {"visibility_timeout": settings.visibility_timeout_s}
+
+
 def celery_conf(settings: Settings) -> dict[str, Any]:
     return {
         "broker_url": settings.resolved_broker_url,
         "broker_connection_retry_on_startup": True,
-        "broker_transport_options": {"visibility_timeout": settings.visibility_timeout_s},
+        "broker_transport_options": transport_options(settings),
         "task_default_queue": settings.task_queue,
         "task_routes": {TASK_NAME: {"queue": settings.task_queue}},
         "task_serializer": "json",
@@ -55,5 +63,4 @@ def ping_broker(settings: Settings, timeout_s: float = 2.0) -> None:
     """Raise if the broker cannot be reached within `timeout_s`."""
     with _client(settings).connection_for_write() as conn:
         conn.ensure_connection(max_retries=1, interval_start=0, timeout=timeout_s)
-        if conn.transport.driver_type == "sql":
-            conn.default_channel  # opens the broker database
+        conn.default_channel.queue_declare(settings.task_queue, passive=False, durable=True, auto_delete=False)

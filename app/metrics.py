@@ -41,13 +41,16 @@ class JobStatusCollector:
         yield gauge
 
 
-_collectors: dict[str, JobStatusCollector] = {}
+_collector: JobStatusCollector | None = None
 
 
 def register_job_collector(database_url: str) -> None:
-    if database_url not in _collectors:
-        _collectors[database_url] = JobStatusCollector(database_url)
-        REGISTRY.register(_collectors[database_url])
+    """One collector per process, reading the database of the most recently created app."""
+    global _collector
+    if _collector is None:
+        _collector = JobStatusCollector(database_url)
+        REGISTRY.register(_collector)
+    _collector.database_url = database_url
 
 
 async def middleware(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:

@@ -8,6 +8,7 @@ all under `data_dir`.
 
 from __future__ import annotations
 
+import json
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -85,6 +86,8 @@ class Settings(BaseSettings):
     """Resident memory after which a worker child is replaced."""
     pipeline: str = "diffopt_core.pipeline:run_pipeline"
     """`module:function` the worker runs for a job."""
+    fit_overrides: str = ""
+    """JSON object of FitConfig overrides for every job, e.g. {"iters": {"warmup": 200}}; empty = presets as is."""
     idempotency_ttl_s: float = 24 * 3600.0
     """How long an Idempotency-Key answer is replayed."""
     idempotency_in_flight_s: float = 3600.0
@@ -98,6 +101,12 @@ class Settings(BaseSettings):
             for name, url in (("DATABASE_URL", self.database_url), ("BROKER_URL", self.broker_url)):
                 if not url or "sqlite" in url:
                     raise ValueError(f"{name} must name a server database/broker in production, got {url!r}")
+        if self.fit_overrides:
+            try:
+                if not isinstance(json.loads(self.fit_overrides), dict):
+                    raise ValueError
+            except ValueError:
+                raise ValueError(f"fit_overrides must be a JSON object, got {self.fit_overrides!r}") from None
         if self.upload_backend == "s3" and not self.s3_bucket:
             raise ValueError("upload_backend=s3 needs DIFFOPT_S3_BUCKET")
         return self

@@ -7,6 +7,7 @@ the core's machine-readable code (BundleError -> invalid_bundle, VideoError -> i
 
 from __future__ import annotations
 
+import json
 import logging
 import shutil
 import tempfile
@@ -71,7 +72,8 @@ class Heartbeat(threading.Thread):
 def _options(raw: dict, settings: Settings) -> PipelineOptions:
     return PipelineOptions(preset=raw.get("preset", "default"), body_model=raw.get("body_model", "anny-canonical-22"),
                            fps=raw.get("fps"), trim_start_s=raw.get("trim_start_s"), trim_end_s=raw.get("trim_end_s"),
-                           exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads)
+                           exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads,
+                           fit_overrides=json.loads(settings.fit_overrides) if settings.fit_overrides else {})
 
 
 @app.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)

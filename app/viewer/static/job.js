@@ -50,6 +50,8 @@ function show(gltf, artifacts) {
   sun.position.set(3, 6, 4);
   scene.add(sun);
   scene.add(gltf.scene);
+  // The skinned body's bounds are those of its rest pose at the origin: never cull it as it walks away.
+  gltf.scene.traverse((o) => { if (o.isSkinnedMesh) o.frustumCulled = false; });
 
   const clip = gltf.animations[0];
   const mixer = new THREE.AnimationMixer(gltf.scene);
@@ -66,7 +68,7 @@ function show(gltf, artifacts) {
   const camTrack = trackOf(clip, 'camera.position');
   if (camTrack) scene.add(lineFromTrack(camTrack, 0xffa23d, 0));
   const box = new THREE.Box3();
-  if (root) box.expandByObject(scene.getObjectByName('path'));
+  scene.traverse((o) => { if (o.name === 'path') box.expandByObject(o); });
   box.expandByPoint(new THREE.Vector3(0, 1.8, 0));
   const center = box.getCenter(new THREE.Vector3());
   const size = Math.max(3, box.getSize(new THREE.Vector3()).length());
@@ -79,6 +81,16 @@ function show(gltf, artifacts) {
   const recovered = gltf.cameras.length ? gltf.cameras[0] : null;
   const camBox = document.getElementById('view-camera');
   camBox.disabled = !recovered;
+  const camNode = gltf.scene.getObjectByName('camera');
+  let marker = null;
+  if (camNode) { // a small frustum outline where the recovered camera is, looking down its -Z
+    const d = 0.35, w = 0.2, h = 0.12;
+    const p = [[0, 0, 0], [-w, -h, -d], [w, -h, -d], [w, h, -d], [-w, h, -d]].map((v) => new THREE.Vector3(...v));
+    const edges = [0, 1, 0, 2, 0, 3, 0, 4, 1, 2, 2, 3, 3, 4, 4, 1].map((i) => p[i]);
+    marker = new THREE.LineSegments(new THREE.BufferGeometry().setFromPoints(edges),
+      new THREE.LineBasicMaterial({ color: 0xffa23d }));
+    camNode.add(marker);
+  }
 
   const play = document.getElementById('play');
   const scrub = document.getElementById('scrub');
@@ -113,7 +125,9 @@ function show(gltf, artifacts) {
     state.time = action.time;
     if (state.playing) scrub.value = String(action.time);
     label.textContent = `${action.time.toFixed(2)} s` + (state.fps ? ` / frame ${Math.round(action.time * state.fps) + 1}` : '');
-    renderer.render(scene, camBox.checked && recovered ? recovered : orbit);
+    const through = camBox.checked && recovered;
+    if (marker) marker.visible = !through;
+    renderer.render(scene, through ? recovered : orbit);
   });
   message('');
   state.ready = true;
