@@ -1,0 +1,85 @@
+"""`diffopt fit BUNDLE --out DIR`: run the three-stage fit on a track bundle; writes motion.npz and report.json."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+from diffopt_core.errors import ConfigError
+
+
+def _load_config_file(path: Path) -> dict:
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
+    try:
+        return tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}") from None
+
+
+def build_config(args: argparse.Namespace):
+    from diffopt_core.fit import config_from_dict
+
+    data = _load_config_file(args.config) if args.config else {}
+    data.setdefault("preset", args.preset)
+    if args.iters is not None:
+        data["iters"] = dict(zip(("warmup", "guidance", "finetune"), args.iters))
+    if args.seed is not None:
+        data["seed"] = args.seed
+    if args.no_prior:
+        data["use_prior"] = False
+    return config_from_dict(data)
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from diffopt_core.fit import fit
+    from diffopt_core.io.bundle import load_bundle
+    from diffopt_core.io.motion import save_motion
+    from diffopt_core.prior import load_default_prior
+
+    bundle = load_bundle(args.bundle)
+    cfg = build_config(args)
+    prior = load_default_prior() if cfg.use_prior else None
+    args.out.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=1000, unit="", bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
+               file=sys.stderr, disable=args.quiet)
+
+    def on_progress(p) -> None:
+        bar.set_description_str(f"{p.stage:>8} {p.step}/{p.total} loss {p.losses.get('total', 0.0):.4f}")
+        bar.n = int(1000 * p.fraction)
+        bar.refresh()
+
+    result = fit(bundle, cfg, prior, on_progress=on_progress)
+    bar.close()
+    save_motion(result.motion, args.out / "motion.npz")
+    tmp = args.out / "report.json.tmp"
+    tmp.write_text(json.dumps(result.report, indent=2))
+    tmp.replace(args.out / "report.json")
+    r = result.report
+    print(f"fitted {r['frames']} frames at {r['fps']:g} fps in {r['seconds_total']:.1f} s; "
+          f"prior {'ON (' + str(r['prior']['name']) + ')' if r['prior']['used'] else 'OFF'}; "
+          f"mean reprojection error {r['reprojection_px']:.1f} px")
+    for w in r["warnings"]:
+        print(f"warning: {w}")
+    print(f"wrote {args.out / 'motion.npz'} and {args.out / 'report.json'}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("fit", help="fit a track bundle (three DiffOpt stages)", description=__doc__)
+    p.add_argument("bundle", type=Path, help="track bundle .npz (docs/bundle.md)")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--config", type=Path, help="JSON or TOML file of FitConfig fields, e.g. {\"preset\": \"fast\"}")
+    p.add_argument("--preset", default="default", choices=("fast", "default", "best"))
+    p.add_argument("--iters", type=int, nargs=3, metavar=("WARMUP", "GUIDANCE", "FINETUNE"))
+    p.add_argument("--seed", type=int)
+    p.add_argument("--no-prior", action="store_true", help="switch the diffusion prior's SDS term off")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_fit)

@@ -1,0 +1,122 @@
+"""Fit configuration: every iteration count, weight and learning rate the paper leaves open.
+
+Defaults were chosen on the project's benchmark (docs/benchmarks.md records what was tried).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Literal
+
+from diffopt_core.errors import ConfigError
+from diffopt_core.field.motion_field import FieldConfig
+
+
+@dataclass(frozen=True)
+class StageIters:
+    warmup: int = 400
+    """Stage 1 steps: L2 of the field to the initial poses and translation."""
+    guidance: int = 300
+    """Stage 2 rounds; each round is one human (SDS + articulation) step and one camera (2D) step."""
+    finetune: int = 300
+    """Stage 3 steps: everything, all losses."""
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    warmup_pose: float = 1.0
+    """Articulation anchor ||f_theta - theta_init||^2 (6D), in every stage that uses it."""
+    warmup_orient: float = 1.0
+    """Root orientation anchor (6D), stages 1 and 3."""
+    warmup_trans: float = 1.0
+    """Root translation anchor to the heuristic x_init (m^2), stages 1 and 3."""
+    sds: float = 0.02
+    """Score distillation term L_Diff (stages 2 and 3)."""
+    keypoints_2d: float = 1.0
+    """Geman-McClure reprojection term L_2D."""
+    camera_reg: float = 1.0
+    """Size and roughness of the per-frame camera biases."""
+    smooth_trans: float = 0.0
+    """Optional root acceleration penalty (off: the paper has none)."""
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    seed: int = 0
+    """Seeds every random draw of the fit (SDS timesteps, noise, windows); same seed, same result."""
+    iters: StageIters = field(default_factory=StageIters)
+    weights: LossWeights = field(default_factory=LossWeights)
+    field: FieldConfig = field(default_factory=FieldConfig)
+    lr_field: float = 1e-3
+    """Adam learning rate of the motion field (NeMo's value)."""
+    lr_camera: float = 1e-3
+    """Adam learning rate of the camera refinement parameters."""
+    gm_sigma_px: float = 100.0
+    """Geman-McClure scale, in pixels of the normalised person box."""
+    person_box_px: float = 1000.0
+    """Keypoint residuals are rescaled as if the person were this many pixels tall."""
+    use_prior: bool = True
+    """Use the diffusion prior's SDS term when a prior is available (ablation "no-mdm": False)."""
+    motion_representation: Literal["field", "tensors"] = "field"
+    """"field": the neural motion field; "tensors": free per-frame parameters (ablation)."""
+    single_stage: bool = False
+    """Ablation: one stage of warmup + 2D + SDS losses for the sum of all iterations."""
+    skip_warmup: bool = False
+    """Ablation "no-warmup"."""
+    skip_finetune: bool = False
+    """Ablation "no-finetune"."""
+    closed_form_start: bool = True
+    """Before stage 1, solve the field's output layers by ridge regression to the initial motion."""
+    closed_form_ridge: float = 0.1
+    """Ridge strength of that solve, relative to the mean feature energy (larger = smoother start)."""
+    threads: int = 2
+    """torch intra-op threads."""
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+
+PRESETS: dict[str, StageIters] = {
+    "fast": StageIters(warmup=150, guidance=100, finetune=100),
+    "default": StageIters(),
+    "best": StageIters(warmup=1000, guidance=800, finetune=600),
+}
+
+
+def _replace_nested(obj, overrides: dict):
+    kwargs = {}
+    names = {f.name: f for f in dataclasses.fields(obj)}
+    for key, value in overrides.items():
+        if key not in names:
+            raise ConfigError(f"unknown option '{key}' for {type(obj).__name__}; known: {sorted(names)}")
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current) and isinstance(value, dict):
+            value = _replace_nested(current, value)
+        elif dataclasses.is_dataclass(current):
+            raise ConfigError(f"option '{key}' takes a mapping of {sorted(f.name for f in dataclasses.fields(current))}")
+        kwargs[key] = value
+    return dataclasses.replace(obj, **kwargs)
+
+
+def fit_preset(name: str = "default", **overrides) -> FitConfig:
+    """A preset ("fast", "default", "best") with nested overrides, e.g. fit_preset("fast", iters={"warmup": 10})."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}'; choose one of {sorted(PRESETS)}")
+    cfg = _replace_nested(FitConfig(iters=PRESETS[name]), overrides)
+    for stage in ("warmup", "guidance", "finetune"):
+        n = getattr(cfg.iters, stage)
+        if not isinstance(n, int) or not 0 <= n <= 100_000:
+            raise ConfigError(f"iters.{stage} = {n!r}; expected an integer in 0..100000")
+    if cfg.motion_representation not in ("field", "tensors"):
+        raise ConfigError(f"motion_representation = {cfg.motion_representation!r}; expected 'field' or 'tensors'")
+    if cfg.lr_field <= 0 or cfg.lr_camera <= 0:
+        raise ConfigError("learning rates must be positive")
+    return cfg
+
+
+def config_from_dict(data: dict) -> FitConfig:
+    """From a JSON/YAML mapping: {"preset": "fast", "iters": {...}, ...}."""
+    data = dict(data)
+    return fit_preset(data.pop("preset", "default"), **data)

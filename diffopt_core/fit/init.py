@@ -1,0 +1,174 @@
+"""From a bundle to the fit's starting point, in a gravity-aligned metric world.
+
+1. Pelvis position in the camera frame per frame (the supplementary's "keep the person in the frustum"
+   heuristic, done as the linear least-squares perspective solve of SPIN/HMR: the initial pose's 3D keypoints
+   plus an unknown translation must project onto the detected 2D keypoints); frames with too few detections are
+   interpolated.
+2. Monocular-SLAM scale: the camera translation scale s under which the stance foot stays planted (least
+   squares on the lower foot's world displacement); SLAM scale is otherwise arbitrary.
+3. Gravity: the mean torso direction (pelvis to spine3) of the initial poses is taken as up; the world is rotated
+   so that it is +Y, the first frame's heading becomes +Z and the first pelvis, projected to the floor (5th
+   percentile of foot height), becomes the origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from diffopt_core.body.canonical import JOINT_INDEX
+from diffopt_core.body.ik import rotation_between
+from diffopt_core.body.model import CanonicalBody
+from diffopt_core.geometry.rotations import heading_angle, yaw_rotmat
+from diffopt_core.io.bundle import TrackBundle
+
+MIN_KEYPOINTS = 4
+MIN_DEPTH_M = 0.3
+
+
+@dataclass
+class FitStart:
+    """Everything the optimiser starts from (float64 tensors, output world)."""
+
+    rest_joints: Tensor  # (22, 3)
+    shape: Tensor  # (S,)
+    theta_init: Tensor  # (T, 22, 3, 3) with [:, 0] = R_world_from_pelvis (phi_init)
+    x_init: Tensor  # (T, 3)
+    cam_R: Tensor  # (T, 3, 3) input camera, R_cam_from_world in the output world
+    cam_t: Tensor  # (T, 3) metres (after the scale estimate)
+    cam_K: Tensor  # (T, 4)
+    keypoints: Tensor  # (T, 17, 3)
+    slam_scale: float
+    up_in_bundle: Tensor  # (3,) the estimated up direction in the bundle's world
+    warnings: list[str]
+
+
+def subject_shape(bundle: TrackBundle, body: CanonicalBody) -> tuple[Tensor, Tensor]:
+    """Shape coefficients and rest joints; without a shape, the mean body scaled to `height_m` if given."""
+    shape = torch.zeros(body.num_shape, dtype=torch.float64)
+    if bundle.body_shape is not None:
+        n = min(body.num_shape, len(bundle.body_shape))
+        shape[:n] = torch.as_tensor(bundle.body_shape[:n], dtype=torch.float64)
+        return shape, body.rest_joints(shape)
+    rest = body.rest_joints(shape)
+    if bundle.height_m is not None:
+        rest = rest * (bundle.height_m / body.height(shape))
+    return shape, rest
+
+
+def solve_root_in_camera(kp3d_rel: Tensor, kp2d: Tensor, K: Tensor) -> tuple[Tensor, Tensor]:
+    """Per frame, the translation t with proj(kp3d_rel + t) ~ kp2d (weighted linear least squares).
+
+    kp3d_rel (T, N, 3) camera-frame points relative to the pelvis, kp2d (T, N, 3) pixels + confidence, K (T, 4).
+    Returns t (T, 3) and a validity mask (T,).
+    """
+    fx, fy, cx, cy = (K[:, i, None] for i in range(4))
+    u, v, w = kp2d[..., 0], kp2d[..., 1], kp2d[..., 2]
+    X, Y, Z = kp3d_rel.unbind(-1)
+    # fx (X + tx) = (u - cx)(Z + tz)  ->  fx tx - (u - cx) tz = (u - cx) Z - fx X, likewise for y.
+    zeros = torch.zeros_like(u)
+    rows_u = torch.stack((fx.expand_as(u), zeros, -(u - cx)), -1)
+    rows_v = torch.stack((zeros, fy.expand_as(v), -(v - cy)), -1)
+    A = torch.cat((rows_u, rows_v), 1) * torch.cat((w, w), 1)[..., None]
+    b = torch.cat(((u - cx) * Z - fx * X, (v - cy) * Z - fy * Y), 1) * torch.cat((w, w), 1)
+    AtA = A.transpose(1, 2) @ A + 1e-9 * torch.eye(3, dtype=A.dtype)
+    t = torch.linalg.solve(AtA, (A.transpose(1, 2) @ b[..., None]))[..., 0]
+    valid = ((w > 0).sum(1) >= MIN_KEYPOINTS) & (t[:, 2] > MIN_DEPTH_M)
+    return t, valid
+
+
+def _interpolate_invalid(values: Tensor, valid: Tensor) -> Tensor:
+    idx = torch.nonzero(valid)[:, 0].numpy()
+    out = values.clone()
+    for d in range(values.shape[1]):
+        out[:, d] = torch.from_numpy(np.interp(np.arange(values.shape[0]), idx, values[idx, d].numpy()))
+    return out
+
+
+def stance_foot_scale(feet_rel: Tensor, C: Tensor, up: Tensor) -> float:
+    """SLAM scale s from the zero-velocity of the stance foot.
+
+    feet_rel (T, 2, 3): left/right toe joints relative to the camera, rotated into the SLAM world; C (T, 3): SLAM
+    camera centres. A foot's world position is feet_rel + s C; on each frame the lower foot (along `up`) is taken
+    as planted, and s minimises its displacement (least squares, refitted once without the worst 20%).
+    Returns 1 when the camera centre barely moves (the scale then does not matter).
+    """
+    if C.shape[0] < 2:
+        return 1.0
+    dC = C[1:] - C[:-1]
+    if float(dC.norm(dim=-1).sum()) < 1e-6 * max(1.0, float(C.norm(dim=-1).max())):
+        return 1.0
+    height = feet_rel @ up  # (T, 2); the s C term shifts both feet alike, so the lower foot does not depend on s
+    stance = height[:-1].argmin(1)
+    idx = torch.arange(C.shape[0] - 1)
+    da = feet_rel[1:][idx, stance] - feet_rel[:-1][idx, stance]
+    keep = torch.ones(da.shape[0], dtype=torch.bool)
+    s = 1.0
+    for _ in range(2):
+        denom = float((dC[keep] ** 2).sum())
+        if denom < 1e-12:
+            return 1.0
+        s = -float((da[keep] * dC[keep]).sum()) / denom
+        resid = (da + s * dC).norm(dim=-1)
+        keep = resid <= torch.quantile(resid, 0.8)
+    return float(np.clip(s, 1e-3, 1e3)) if np.isfinite(s) and s > 0 else 1.0
+
+
+def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
+    warnings: list[str] = []
+    f64 = torch.float64
+    shape, rest = subject_shape(bundle, body)
+    theta_cam = torch.as_tensor(bundle.init_local_rotmats, dtype=f64)
+    R = torch.as_tensor(bundle.cam_R, dtype=f64)
+    t = torch.as_tensor(bundle.cam_t, dtype=f64)
+    K = torch.as_tensor(bundle.cam_intrinsics, dtype=f64)
+    kp = torch.as_tensor(bundle.keypoints, dtype=f64)
+    T = kp.shape[0]
+
+    joints_c, G_c = body.forward_kinematics(theta_cam, torch.zeros(T, 3, dtype=f64), rest)
+    kp3d = body.coco_keypoints(joints_c, G_c, shape if bundle.body_shape is not None else None)
+    if bundle.init_root_cam is not None:
+        p_cam = torch.as_tensor(bundle.init_root_cam, dtype=f64)
+    else:
+        p_cam, valid = solve_root_in_camera(kp3d, kp, K)
+        if int(valid.sum()) == 0:
+            raise_no_person()
+        if int((~valid).sum()):
+            warnings.append(f"{int((~valid).sum())} of {T} frames have fewer than {MIN_KEYPOINTS} usable keypoints; "
+                            "their initial translation is interpolated")
+        p_cam = _interpolate_invalid(p_cam, valid)
+
+    Rt = R.transpose(1, 2)
+    a = (Rt @ p_cam[..., None])[..., 0]
+    C = -(Rt @ t[..., None])[..., 0]
+    G_w1 = Rt[:, None] @ G_c
+    torso = (joints_c[:, JOINT_INDEX["spine3"]] - joints_c[:, 0])
+    up = torch.nn.functional.normalize((Rt @ torso[..., None])[..., 0].mean(0), dim=0)
+    toes = joints_c[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]]] + p_cam[:, None]
+    s = stance_foot_scale((Rt[:, None] @ toes[..., None])[..., 0], C, up)
+    p_w1 = a + s * C
+    A = rotation_between(up, torch.tensor([0.0, 1.0, 0.0], dtype=f64))
+    yaw = heading_angle(A @ G_w1[0, 0])
+    M = yaw_rotmat(-yaw) @ A
+    joints_w1 = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0] + (M @ p_w1[..., None])[..., 0][:, None]
+    feet = joints_w1[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
+    floor = float(torch.quantile(feet.reshape(-1), 0.05)) - float(rest[JOINT_INDEX["left_foot"], 1])
+    origin = (M @ p_w1[0])
+    origin = torch.stack((origin[0], torch.tensor(floor, dtype=f64), origin[2]))
+
+    x_init = (M @ p_w1[..., None])[..., 0] - origin
+    theta = theta_cam.clone()
+    theta[:, 0] = M @ G_w1[:, 0]
+    cam_R = R @ M.T
+    cam_t = s * t + (cam_R @ origin)
+    return FitStart(rest_joints=rest, shape=shape, theta_init=theta, x_init=x_init, cam_R=cam_R, cam_t=cam_t,
+                    cam_K=K, keypoints=kp, slam_scale=s, up_in_bundle=up, warnings=warnings)
+
+
+def raise_no_person() -> None:
+    from diffopt_core.errors import BundleError
+
+    raise BundleError([f"no frame has {MIN_KEYPOINTS} or more detected keypoints with a plausible depth"])

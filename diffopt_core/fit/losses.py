@@ -1,0 +1,56 @@
+"""Loss terms of the three stages (paper Sec. 3.3)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from diffopt_core.geometry.rotations import rotmat_to_rot6d
+
+
+def warmup_terms(sample_pose6: Tensor, sample_orient6: Tensor, sample_trans: Tensor,
+                 theta_init: Tensor, x_init: Tensor) -> dict[str, Tensor]:
+    """L_warmup (paper Eq. 4), split into its three parts: per-frame squared 6D / metre distances, mean over T."""
+    pose6_init = rotmat_to_rot6d(theta_init[:, 1:])
+    orient6_init = rotmat_to_rot6d(theta_init[:, 0])
+    return {
+        "pose": (sample_pose6 - pose6_init).pow(2).sum((-1, -2)).mean(),
+        "orient": (sample_orient6 - orient6_init).pow(2).sum(-1).mean(),
+        "trans": (sample_trans - x_init).pow(2).sum(-1).mean(),
+    }
+
+
+def keypoint_scale(keypoints: Tensor, box_px: float) -> Tensor:
+    """Per-frame factor that rescales residuals as if the person were `box_px` tall (T,)."""
+    conf = keypoints[..., 2] > 0
+    big = torch.tensor(1e9, dtype=keypoints.dtype)
+    y = keypoints[..., 1]
+    x = keypoints[..., 0]
+    h = torch.where(conf, y, -big).amax(1) - torch.where(conf, y, big).amin(1)
+    w = torch.where(conf, x, -big).amax(1) - torch.where(conf, x, big).amin(1)
+    size = torch.maximum(h, w)
+    valid = conf.sum(1) >= 2
+    median = size[valid].median() if valid.any() else torch.tensor(box_px, dtype=keypoints.dtype)
+    size = torch.where(valid & (size > 1.0), size, median).clamp_min(1.0)
+    return box_px / size
+
+
+def geman_mcclure_2d(projected: Tensor, keypoints: Tensor, scale: Tensor, sigma: float,
+                     depth: Tensor | None = None) -> Tensor:
+    """L_2D (paper Eq. 7): confidence-weighted Geman-McClure of normalised reprojection residuals.
+
+    projected (T, 17, 2), keypoints (T, 17, 3), scale (T,). rho(r) = sigma^2 r^2 / (r^2 + sigma^2), in px^2 of the
+    normalised box; points behind the camera count as the largest residual.
+    """
+    r2 = ((projected - keypoints[..., :2]) * scale[:, None, None]).pow(2).sum(-1)
+    rho = sigma**2 * r2 / (r2 + sigma**2)
+    if depth is not None:
+        rho = torch.where(depth > 1e-2, rho, torch.full_like(rho, sigma**2))
+    conf = keypoints[..., 2]
+    return (conf * rho).sum() / conf.sum().clamp_min(1e-6) / sigma**2
+
+
+def root_acceleration(trans: Tensor) -> Tensor:
+    if trans.shape[0] < 3:
+        return trans.new_zeros(())
+    return (trans[2:] - 2 * trans[1:-1] + trans[:-2]).pow(2).sum(-1).mean()

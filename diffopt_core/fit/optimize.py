@@ -1,0 +1,266 @@
+"""The three-stage DiffOpt optimisation (paper Sec. 3.3, Table 1).
+
+1. Warm-up: the motion field mimics the initial poses and the heuristic translation (L_warmup).
+2. MDM guidance, alternating (a) a human step, L_Diff + articulation anchor on the field, and
+   (b) a camera step, L_2D on the camera refinement (b_R, s_t, b_t, s_f).
+3. Fine-tune: everything, L_Diff + L_warmup + L_2D.
+Optimisation runs in float32; the result is re-evaluated in float64.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from diffopt_core import __version__
+from diffopt_core.body.canonical import JOINT_INDEX
+from diffopt_core.body.model import CanonicalBody, load_body
+from diffopt_core.camera.refinement import CameraRefinement
+from diffopt_core.errors import CancelledError
+from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
+from diffopt_core.fit.config import FitConfig, fit_preset
+from diffopt_core.fit.init import FitStart, prepare_start
+from diffopt_core.fit.losses import geman_mcclure_2d, keypoint_scale, root_acceleration, warmup_terms
+from diffopt_core.geometry.rotations import rotmat_to_rot6d
+from diffopt_core.io.bundle import TrackBundle
+from diffopt_core.io.motion import MotionData
+from diffopt_core.prior.interface import MotionPrior
+
+CURVE_EVERY = 10
+
+
+@dataclass
+class Progress:
+    stage: str
+    step: int
+    total: int
+    fraction: float
+    """Of the whole fit, 0..1."""
+    losses: dict[str, float]
+
+
+@dataclass
+class FitResult:
+    motion: MotionData
+    report: dict
+
+
+@dataclass
+class _Problem:
+    cfg: FitConfig
+    body: CanonicalBody
+    start: FitStart
+    motion: torch.nn.Module
+    camera: CameraRefinement
+    prior: MotionPrior | None
+    fps: float
+    generator: torch.Generator
+    rest: Tensor
+    theta_init: Tensor
+    x_init: Tensor
+    keypoints: Tensor
+    kp_scale: Tensor
+    shape: Tensor | None
+    image_size: tuple[int, int]
+
+    def sample(self) -> tuple[MotionSample, Tensor, Tensor]:
+        s = self.motion()
+        joints, G = self.body.forward_kinematics(s.local_rotmats, s.root_trans, self.rest)
+        return s, joints, G
+
+    def warmup(self, s: MotionSample) -> dict[str, Tensor]:
+        return warmup_terms(s.pose_6d, s.orient_6d, s.root_trans, self.theta_init, self.x_init)
+
+    def loss_2d(self, joints: Tensor, G: Tensor) -> Tensor:
+        kp3d = self.body.coco_keypoints(joints, G, self.shape)
+        uv, z = self.camera.project(kp3d)
+        return geman_mcclure_2d(uv, self.keypoints, self.kp_scale, self.cfg.gm_sigma_px, z)
+
+    def sds(self, joints: Tensor) -> Tensor:
+        return self.prior.sds_loss(joints, self.fps, self.generator)
+
+
+def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None) -> _Problem:
+    body = load_body()
+    start = prepare_start(bundle, body)
+    T = bundle.num_frames
+    offset = start.x_init.mean(0).float()
+    if cfg.motion_representation == "tensors":
+        motion: torch.nn.Module = TensorMotion(T, offset)
+    else:
+        motion = MotionField(T, cfg.field, offset)
+    if cfg.closed_form_start and not cfg.skip_warmup:
+        theta = start.theta_init.float()
+        motion.initialise_to(rotmat_to_rot6d(theta[:, 1:]), rotmat_to_rot6d(theta[:, 0]), start.x_init.float(),
+                             cfg.closed_form_ridge)
+    camera = CameraRefinement(start.cam_R, start.cam_t, start.cam_K)
+    kp = start.keypoints.float()
+    return _Problem(
+        cfg=cfg, body=body, start=start, motion=motion, camera=camera, prior=prior, fps=bundle.fps,
+        generator=torch.Generator().manual_seed(cfg.seed), rest=start.rest_joints.float(),
+        theta_init=start.theta_init.float(), x_init=start.x_init.float(), keypoints=kp,
+        kp_scale=keypoint_scale(kp, cfg.person_box_px),
+        shape=start.shape.float() if bundle.body_shape is not None else None, image_size=bundle.image_size,
+    )
+
+
+class _Runner:
+    """Runs the stages, records curves and timings, reports progress, honours cancel."""
+
+    def __init__(self, p: _Problem, total: int, on_progress, should_cancel) -> None:
+        self.p, self.total, self.done = p, max(total, 1), 0
+        self.on_progress, self.should_cancel = on_progress, should_cancel
+        self.stages: list[dict] = []
+
+    def run(self, name: str, steps: int, step_fn: Callable[[], dict[str, Tensor]]) -> None:
+        if steps <= 0:
+            return
+        t0 = time.perf_counter()
+        curve: list[dict[str, float]] = []
+        first: dict[str, float] = {}
+        values: dict[str, float] = {}
+        for i in range(steps):
+            if self.should_cancel is not None and self.should_cancel():
+                raise CancelledError(f"cancelled during {name}, step {i} of {steps}")
+            values = {k: float(v) for k, v in step_fn().items()}
+            if i == 0:
+                first = values
+            self.done += 1
+            if i % CURVE_EVERY == 0 or i == steps - 1:
+                curve.append({"step": i, **values})
+                if self.on_progress is not None:
+                    self.on_progress(Progress(name, i + 1, steps, self.done / self.total, values))
+        self.stages.append({"stage": name, "steps": steps, "seconds": round(time.perf_counter() - t0, 3),
+                            "first": first, "final": values, "curve": curve})
+
+
+def _step(opt: torch.optim.Optimizer, terms: dict[str, Tensor], weights: dict[str, float]) -> dict[str, Tensor]:
+    loss = sum(weights[k] * v for k, v in terms.items())
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    out = {k: v.detach() for k, v in terms.items()}
+    out["total"] = loss.detach()
+    return out
+
+
+def _human_terms(p: _Problem, with_2d: bool, with_warmup_all: bool, use_sds: bool) -> dict[str, Tensor]:
+    s, joints, G = p.sample()
+    w = p.warmup(s)
+    terms = {"pose": w["pose"]}
+    if with_warmup_all:
+        terms.update(orient=w["orient"], trans=w["trans"])
+    if use_sds:
+        terms["sds"] = p.sds(joints)
+    if with_2d:
+        terms["kp2d"] = p.loss_2d(joints, G)
+        terms["cam_reg"] = p.camera.regularizer()
+    if p.cfg.weights.smooth_trans > 0:
+        terms["smooth"] = root_acceleration(s.root_trans)
+    return terms
+
+
+def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior | None = None,
+        on_progress: Callable[[Progress], None] | None = None,
+        should_cancel: Callable[[], bool] | None = None) -> FitResult:
+    """Recover the global motion of `bundle`. Same config (seed) and inputs give the same result."""
+    cfg = config or fit_preset()
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    t_start = time.perf_counter()
+    p = _build(bundle, cfg, prior)
+    use_sds = cfg.use_prior and prior is not None
+    warnings = list(p.start.warnings)
+    if not use_sds:
+        why = "disabled by configuration" if prior is not None else "no trained prior is available"
+        warnings.append(f"motion prior OFF ({why}): stages 2 and 3 ran without the SDS term L_Diff")
+    W = cfg.weights
+    weights = {"pose": W.warmup_pose, "orient": W.warmup_orient, "trans": W.warmup_trans, "sds": W.sds,
+               "kp2d": W.keypoints_2d, "cam_reg": W.camera_reg, "smooth": W.smooth_trans}
+    it = cfg.iters
+    human_opt = torch.optim.Adam(p.motion.parameters(), lr=cfg.lr_field)
+    camera_opt = torch.optim.Adam(p.camera.parameters(), lr=cfg.lr_camera)
+    all_opt = torch.optim.Adam([{"params": p.motion.parameters(), "lr": cfg.lr_field},
+                                {"params": p.camera.parameters(), "lr": cfg.lr_camera}])
+    warm, guide, tune = (0 if cfg.skip_warmup else it.warmup), it.guidance, (0 if cfg.skip_finetune else it.finetune)
+    if cfg.single_stage:
+        total = it.warmup + it.guidance + it.finetune
+        runner = _Runner(p, total, on_progress, should_cancel)
+        runner.run("single", total, lambda: _step(all_opt, _human_terms(p, True, True, use_sds), weights))
+    else:
+        runner = _Runner(p, warm + 2 * guide + tune, on_progress, should_cancel)
+
+        def warmup_step() -> dict[str, Tensor]:
+            s = p.motion()
+            return _step(human_opt, p.warmup(s), weights)
+
+        def guidance_step() -> dict[str, Tensor]:
+            out = _step(human_opt, _human_terms(p, False, False, use_sds), weights)
+            with torch.no_grad():
+                _, joints, G = p.sample()
+            cam = _step(camera_opt, {"kp2d": p.loss_2d(joints, G), "cam_reg": p.camera.regularizer()}, weights)
+            runner.done += 1
+            out.update(kp2d=cam["kp2d"], cam_reg=cam["cam_reg"])
+            return out
+
+        runner.run("warmup", warm, warmup_step)
+        runner.run("guidance", guide, guidance_step)
+        runner.run("finetune", tune, lambda: _step(all_opt, _human_terms(p, True, True, use_sds), weights))
+    motion = _to_motion(p, cfg, use_sds)
+    report = {
+        "software_version": __version__, "frames": bundle.num_frames, "fps": bundle.fps,
+        "prior": {"used": use_sds, "name": getattr(prior, "name", None) if use_sds else None},
+        "slam_scale_init": p.start.slam_scale, "camera_scale_final": float(torch.exp(p.camera.log_s_t.detach())),
+        "focal_scale_final": float(torch.exp(p.camera.log_s_f.detach())),
+        "reprojection_px": reprojection_error_px(motion, bundle),
+        "stages": runner.stages, "seconds_total": round(time.perf_counter() - t_start, 3), "warnings": warnings,
+        "config": cfg.to_json(),
+    }
+    return FitResult(motion=motion, report=report)
+
+
+def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
+    with torch.no_grad():
+        s = p.motion()
+        R = s.local_rotmats.double()
+        trans = s.root_trans.double()
+        rest = p.start.rest_joints
+        joints, _ = p.body.forward_kinematics(R, trans, rest)
+        cam_R, cam_t, K = p.camera.rotation().double(), p.camera.translation().double(), p.camera.intrinsics().double()
+    return recentre(MotionData(
+        fps=p.fps, local_rotmats=R.numpy(), root_trans=trans.numpy(), rest_joints=rest.numpy(),
+        joints_world=joints.numpy(), cam_R=cam_R.numpy(), cam_t=cam_t.numpy(), cam_intrinsics=K.numpy(),
+        image_size=np.asarray(p.image_size, dtype=np.int64), body_model=p.body.name, body_shape=p.start.shape.numpy(),
+        prior_used=prior_used, config_json=cfg.to_json(), software_version=__version__,
+    ))
+
+
+def recentre(m: MotionData) -> MotionData:
+    """Origin at the first frame's pelvis on the floor (5th percentile of the toe joints, minus their rest height)."""
+    feet = m.joints_world[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
+    floor = float(np.quantile(feet, 0.05)) - float(m.rest_joints[JOINT_INDEX["left_foot"], 1])
+    d = np.array([m.root_trans[0, 0], floor, m.root_trans[0, 2]])
+    m.root_trans = m.root_trans - d
+    m.joints_world = m.joints_world - d
+    m.cam_t = m.cam_t + np.einsum("tab,b->ta", m.cam_R, d)
+    return m
+
+
+def reprojection_error_px(m: MotionData, bundle: TrackBundle) -> float:
+    """Mean pixel distance between the fitted COCO keypoints, projected by the refined camera, and the detections."""
+    body = load_body()
+    R = torch.as_tensor(m.local_rotmats)
+    joints, G = body.forward_kinematics(R, torch.as_tensor(m.root_trans), torch.as_tensor(m.rest_joints))
+    shape = torch.as_tensor(bundle.body_shape) if bundle.body_shape is not None else None
+    kp3d = body.coco_keypoints(joints, G, shape).numpy()
+    pc = np.einsum("tab,tnb->tna", m.cam_R, kp3d) + m.cam_t[:, None]
+    K = m.cam_intrinsics
+    uv = np.stack((K[:, None, 0] * pc[..., 0] / pc[..., 2] + K[:, None, 2],
+                   K[:, None, 1] * pc[..., 1] / pc[..., 2] + K[:, None, 3]), -1)
+    conf = bundle.keypoints[..., 2] > 0
+    return float(np.linalg.norm(uv - bundle.keypoints[..., :2], axis=-1)[conf].mean())
