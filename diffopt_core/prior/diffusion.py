@@ -62,14 +62,22 @@ class Diffusion:
         return x0_hat
 
     @torch.no_grad()
-    def sample(self, model: Model, shape: tuple[int, int, int], steps: int, generator: torch.Generator) -> Tensor:
-        """Draw (B, L, D) normalised features from pure noise with `steps` DDIM steps."""
+    def sample(self, model: Model, shape: tuple[int, int, int], steps: int, generator: torch.Generator,
+               prefix: Tensor | None = None) -> Tensor:
+        """Draw (B, L, D) normalised features from pure noise with `steps` DDIM steps.
+
+        `prefix` (B, P, D), P < L, fixes the first P frames (inpainting by replacing the predicted x0 there at
+        every step), which is how windows are chained into motions longer than the model's window.
+        """
         x = torch.randn(shape, generator=generator)
         ts = torch.linspace(self.num_steps - 1, 0, steps).round().long()
         B = shape[0]
+        P = 0 if prefix is None else prefix.shape[1]
         for i, t in enumerate(ts):
             tb = t.repeat(B)
             x0_hat = model(x, tb)
+            if P:
+                x0_hat[:, :P] = prefix
             if i + 1 == len(ts):
                 return x0_hat
             a, s = self.coefs(tb, x)
