@@ -77,7 +77,7 @@ def to_bvh_text(motion: Any, config: BvhConfig = BvhConfig()) -> str:
         raise ConfigError(f"BVH units must be one of {sorted(UNITS_PER_METRE)}, got {config.units!r}")
     if not 1 <= config.decimals <= 9:
         raise ConfigError(f"BVH decimals must be in 1..9, got {config.decimals}")
-    rest, local_R, trans, fps = _checked(motion)
+    rest, local_R, trans, fps = checked_motion_arrays(motion)
     scale = UNITS_PER_METRE[config.units]
     fmt = f"{{:.{config.decimals}f}}"
     out = io.StringIO()
@@ -93,15 +93,18 @@ def to_bvh_text(motion: Any, config: BvhConfig = BvhConfig()) -> str:
     return out.getvalue()
 
 
-def _checked(motion: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def checked_motion_arrays(motion: Any, min_frames: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """rest_joints (22,3), local_rotmats (T,22,3,3), root_trans (T,3) as float64 and fps, or a FormatError."""
     rest = np.asarray(motion.rest_joints, dtype=np.float64)
     local_R = np.asarray(motion.local_rotmats, dtype=np.float64)
     trans = np.asarray(motion.root_trans, dtype=np.float64)
     fps = float(motion.fps)
     if rest.shape != (NUM_JOINTS, 3):
         raise FormatError(f"rest_joints must have shape ({NUM_JOINTS}, 3), got {rest.shape}")
-    if local_R.ndim != 4 or local_R.shape[1:] != (NUM_JOINTS, 3, 3) or local_R.shape[0] < 1:
-        raise FormatError(f"local_rotmats must have shape (T>=1, {NUM_JOINTS}, 3, 3), got {local_R.shape}")
+    if local_R.ndim != 4 or local_R.shape[1:] != (NUM_JOINTS, 3, 3):
+        raise FormatError(f"local_rotmats must have shape (T, {NUM_JOINTS}, 3, 3), got {local_R.shape}")
+    if local_R.shape[0] < min_frames:
+        raise FormatError(f"this export needs at least {min_frames} frames, got {local_R.shape[0]}")
     if trans.shape != (local_R.shape[0], 3):
         raise FormatError(f"root_trans must have shape ({local_R.shape[0]}, 3), got {trans.shape}")
     if not (np.isfinite(fps) and 0 < fps <= 240):

@@ -32,6 +32,7 @@ from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
 from diffopt_core.errors import ConfigError, FormatError
 from diffopt_core.geometry.rotations import rotmat_to_quat
+from diffopt_core.io.bvh_writer import checked_motion_arrays
 
 _FLOAT, _UINT, _USHORT, _UBYTE = 5126, 5125, 5123, 5121
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -102,7 +103,7 @@ def export_glb(motion: Any, path: str | Path, mesh: SkinnedMesh | None = None,
 
 def to_glb_bytes(motion: Any, mesh: SkinnedMesh, config: GlbConfig = GlbConfig()) -> bytes:
     """The GLB file contents for `motion` skinned onto `mesh`."""
-    rest, local_R, trans, fps = _checked_motion(motion)
+    rest, local_R, trans, fps = checked_motion_arrays(motion, min_frames=2)
     if config.znear_m <= 0 or config.zfar_m <= config.znear_m:
         raise ConfigError(f"camera clip range must satisfy 0 < znear < zfar, got {config.znear_m}, {config.zfar_m}")
     if config.ground_margin_m < 0:
@@ -166,28 +167,6 @@ def to_glb_bytes(motion: Any, mesh: SkinnedMesh, config: GlbConfig = GlbConfig()
         "animations": [{"name": "motion", "channels": targets, "samplers": samplers}],
     })
     return b.to_glb(gltf)
-
-
-def _checked_motion(motion: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    rest = np.asarray(motion.rest_joints, dtype=np.float64)
-    local_R = np.asarray(motion.local_rotmats, dtype=np.float64)
-    trans = np.asarray(motion.root_trans, dtype=np.float64)
-    fps = float(motion.fps)
-    if rest.shape != (NUM_JOINTS, 3):
-        raise FormatError(f"rest_joints must have shape ({NUM_JOINTS}, 3), got {rest.shape}")
-    if local_R.ndim != 4 or local_R.shape[1:] != (NUM_JOINTS, 3, 3):
-        raise FormatError(f"local_rotmats must have shape (T, {NUM_JOINTS}, 3, 3), got {local_R.shape}")
-    T = local_R.shape[0]
-    if T < 2:
-        raise FormatError(f"a GLB animation needs at least 2 frames, got {T}")
-    if trans.shape != (T, 3):
-        raise FormatError(f"root_trans must have shape ({T}, 3), got {trans.shape}")
-    if not (np.isfinite(fps) and 0 < fps <= 240):
-        raise FormatError(f"fps must be in (0, 240], got {fps}")
-    for name, arr in (("rest_joints", rest), ("local_rotmats", local_R), ("root_trans", trans)):
-        if not np.isfinite(arr).all():
-            raise FormatError(f"{name} holds NaN or Inf values")
-    return rest, local_R, trans, fps
 
 
 def _continuous_quats(R: np.ndarray) -> np.ndarray:

@@ -129,6 +129,11 @@ function show(gltf, artifacts) {
     if (marker) marker.visible = !through;
     renderer.render(scene, through ? recovered : orbit);
   });
+  // World positions of named nodes (joints, camera) at the current time, for tests and the console.
+  state.positions = (names) => Object.fromEntries(names.map((n) => {
+    const o = gltf.scene.getObjectByName(n);
+    return [n, o ? o.getWorldPosition(new THREE.Vector3()).toArray() : null];
+  }));
   message('');
   state.ready = true;
 }
