@@ -22,7 +22,7 @@ from diffopt_core.eval.camera_path import operator_camera, slam_camera
 from diffopt_core.eval.corruption import corrupt_keypoints, corrupt_pose, corrupt_shape
 from diffopt_core.eval.ground_truth import GroundTruth, MocapClip, build_ground_truth
 from diffopt_core.eval.scenario_config import ScenarioConfig
-from diffopt_core.io.bundle import TrackBundle
+from diffopt_core.io.bundle import TrackBundle, validate_bundle_arrays
 
 _STREAMS = {"camera": 1, "keypoints": 2, "pose": 3, "shape": 4, "slam": 5}
 
@@ -102,6 +102,7 @@ def make_scenario(clip: MocapClip, config: ScenarioConfig, seed: int, start: int
     bundle = TrackBundle(fps=fps, image_size=(W, H), keypoints=keypoints, init_local_rotmats=init, cam_R=R_s,
                          cam_t=t_s, cam_intrinsics=K_given, body_shape=shape,
                          source=f"diffopt-scenario {config.name} seed={seed} clip={name}")
+    bundle = validate_bundle_arrays(bundle.to_arrays(), source=name)
     return Scenario(name=name, bundle=bundle, truth=truth,
                     camera=TrueCamera(R=R, t=t, centres=centres, intrinsics=K, slam_scale=scale),
                     keypoints_true=uv, person_px=person_px, config=config, seed=seed)

@@ -1,0 +1,122 @@
+"""`diffopt bench` (the accuracy benchmark) and `diffopt scenario` (measure a preset's generated inputs).
+
+Clips are mocap files (BVH plain or .gz, ASF/AMC). By default `bench` refuses clips the shipped prior was trained
+on: it benchmarks only the prior's held-out clips (`--allow-seen-clips` overrides, and says so in the JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+
+import numpy as np
+import torch
+
+from diffopt_core import __version__
+from diffopt_core.errors import ConfigError
+from diffopt_core.eval.bench import METHODS, PROTOCOLS, BenchConfig, run_benchmark
+from diffopt_core.eval.clips import load_mocap_clip, segments
+from diffopt_core.eval.inputs import FIGURES, measure_inputs
+from diffopt_core.eval.scenario import make_scenario
+from diffopt_core.eval.scenario_config import PRESETS, scenario_preset
+from diffopt_core.eval.tables import per_clip_table, summary_table, write_json
+
+
+def held_out_names(prior: object | None) -> list[str] | None:
+    """The prior's held-out clip names, or None when there is no prior."""
+    model = getattr(prior, "model", None)
+    return None if model is None else list(getattr(model, "held_out", []))
+
+
+def check_clips(names: list[str], held: list[str] | None, allow_seen: bool) -> list[str]:
+    """Warnings for the JSON; raises ConfigError for a clip the prior was trained on unless allowed."""
+    if held is None:
+        return ["no trained prior is installed: every clip is unseen, and diffopt runs without the SDS term"]
+    seen = [n for n in names if n not in set(held)]
+    if seen and not allow_seen:
+        raise ConfigError(f"{len(seen)} clip(s) are in the prior's training set ({', '.join(seen[:3])}"
+                          f"{', ...' if len(seen) > 3 else ''}); benchmark on held-out clips or pass "
+                          "--allow-seen-clips")
+    return [f"clip seen by the prior in training: {n}" for n in seen]
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from diffopt_core.prior import load_default_prior
+
+    torch.set_num_threads(args.threads)
+    cfg = BenchConfig(preset=args.preset, seeds=tuple(args.seeds), protocol=args.protocol,
+                      methods=tuple(args.methods), max_frames=args.max_frames, fit_preset=args.fit_preset,
+                      iters=tuple(args.iters) if args.iters else None, threads=args.threads,
+                      with_vertices=not args.no_vertices)
+    cfg.check()
+    clips = [load_mocap_clip(p) for p in args.clips]
+    prior = load_default_prior()
+    warnings = check_clips([c.name for c in clips], held_out_names(prior), args.allow_seen_clips)
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    t0 = time.perf_counter()
+    result = run_benchmark(clips, cfg, prior, log=lambda s: print(s, file=sys.stderr, flush=True))
+    wall = time.perf_counter() - t0
+    print(f"\n## {args.protocol}, preset {args.preset}, seeds {' '.join(map(str, args.seeds))}: "
+          "MPJPE / G-MPJPE (mm)\n")
+    print(per_clip_table(result))
+    print("\n## means over clips\n")
+    print(summary_table(result))
+    print(f"\nwall time {wall:.0f} s", flush=True)
+    if args.json:
+        meta = {"command": "diffopt bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else
+                " ".join(sys.argv), "wall_s": wall, "machine": f"{platform.machine()} {platform.processor()} "
+                f"{torch.get_num_threads()} thread(s)", "software_version": __version__,
+                "prior": getattr(prior, "name", None), "warnings": warnings}
+        write_json(result, meta, args.json)
+    return 0
+
+
+def _scenario(args: argparse.Namespace) -> int:
+    cfg = scenario_preset(args.preset)
+    rows = []
+    for path in args.clips:
+        clip = load_mocap_clip(path)
+        for seg in segments(clip, cfg.fps, args.protocol, max_frames=args.max_frames):
+            for seed in args.seeds:
+                m = measure_inputs(make_scenario(seg.clip, cfg, seed, seg.start, seg.length))
+                rows.append(m)
+                print(f"{clip.name}@{seg.start}+{seg.length} seed={seed}: "
+                      + ", ".join(f"{k}={m[k]:.2f}" for k in FIGURES), flush=True)
+    mean = {k: float(np.nanmean([r[k] for r in rows])) for k in FIGURES}
+    print(f"\nmean over {len(rows)} scenario(s), preset {args.preset}:")
+    for k in FIGURES:
+        print(f"  {k:26s} {mean[k]:9.2f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"preset": args.preset, "mean": mean, "runs": rows}, f, indent=1)
+    return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--clips", nargs="+", required=True, metavar="PATH", help="mocap files (BVH[.gz], AMC[.gz])")
+    p.add_argument("--preset", default="emdb-like", choices=sorted(PRESETS), help="scenario preset")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0], help="scenario seeds")
+    p.add_argument("--protocol", default="trimmed", choices=PROTOCOLS)
+    p.add_argument("--max-frames", type=int, default=None, help="frame budget per clip")
+    p.add_argument("--json", default=None, metavar="PATH", help="write every number to this JSON file")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add `bench` and `scenario` to the `diffopt` command line."""
+    b = subparsers.add_parser("bench", help="accuracy benchmark on synthetic scenarios from mocap clips",
+                              description=__doc__.splitlines()[0])
+    _common(b)
+    b.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    b.add_argument("--fit-preset", default="default", help="FitConfig preset of the optimising methods")
+    b.add_argument("--iters", nargs=3, type=int, metavar=("WARMUP", "GUIDANCE", "FINETUNE"), default=None)
+    b.add_argument("--threads", type=int, default=1, help="torch threads (default 1; the machine is shared)")
+    b.add_argument("--no-vertices", action="store_true", help="skip MPVPE / G-MPVPE (skinning)")
+    b.add_argument("--allow-seen-clips", action="store_true", help="allow clips the prior was trained on")
+    b.set_defaults(func=_bench)
+    s = subparsers.add_parser("scenario", help="measure the inputs a scenario preset generates")
+    _common(s)
+    s.set_defaults(func=_scenario)

@@ -1,0 +1,88 @@
+"""Benchmark output: Markdown tables like the paper's and the JSON file.
+
+JSON layout: `{clip: {method: {family: {metric: value}}}, "mean": {...}, "_meta": {...}, "_runs": [...]}`, so
+`mean.diffopt.glamr.g_mpjpe` is the mean G-MPJPE of the full method. NaN (a failed run, or RTE on a clip that
+does not travel) is written as null.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+
+from diffopt_core.eval.bench import BenchResult
+
+SUMMARY_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("MPJPE", "local", "mpjpe"), ("PA-MPJPE", "local", "pa_mpjpe"), ("MPVPE", "local", "mpvpe"),
+    ("G-MPJPE", "glamr", "g_mpjpe"), ("G-MPVPE", "glamr", "g_mpvpe"),
+    ("W-MPJPE100", "emdb2", "w_mpjpe100"), ("WA-MPJPE100", "emdb2", "wa_mpjpe100"), ("RTE %", "emdb2", "rte_pct"),
+    ("Jitter", "emdb2", "jitter_10ms3"), ("FS", "emdb2", "foot_sliding"),
+    ("Skate", "plausibility", "foot_skating"), ("Reproj px", "plausibility", "reprojection_px"),
+)
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _get(table: dict, clip: str, method: str, fam: str, key: str) -> float:
+    return table.get(clip, {}).get(method, {}).get(fam, {}).get(key, float("nan"))
+
+
+def per_clip_table(result: BenchResult) -> str:
+    """Rows = methods, columns = clips and the mean, cells 'MPJPE / G-MPJPE' (mm), like the paper's Table 2."""
+    t = result.table()
+    clips = [c for c in t if c != "mean"]
+    head = "| method | " + " | ".join(clips) + " | mean |"
+    lines = [head, "|" + "---|" * (len(clips) + 2)]
+    for m in result.config.methods:
+        cells = [f"{_fmt(_get(t, c, m, 'local', 'mpjpe'))} / {_fmt(_get(t, c, m, 'glamr', 'g_mpjpe'))}"
+                 for c in clips + ["mean"]]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def summary_table(result: BenchResult) -> str:
+    """Rows = methods, columns = the mean of every metric, the G-MPJPE change vs diffopt, and fit seconds."""
+    t = result.table()["mean"]
+    cols = [c for c in SUMMARY_COLUMNS if c[2] in t.get(result.config.methods[0], {}).get(c[1], {})]
+    lines = ["| method | " + " | ".join(c[0] for c in cols) + " | ΔG-MPJPE vs diffopt | s/run |",
+             "|" + "---|" * (len(cols) + 3)]
+    ref = t.get("diffopt", {}).get("glamr", {}).get("g_mpjpe", float("nan"))
+    for m in result.config.methods:
+        row = [_fmt(t[m][fam].get(key, float("nan"))) for _, fam, key in cols]
+        delta = t[m]["glamr"]["g_mpjpe"] - ref
+        secs = [r.seconds for r in result.records if r.method == m]
+        row.append("n/a" if math.isnan(delta) else f"{delta:+.1f}")
+        row.append(_fmt(sum(secs) / max(len(secs), 1)))
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    failed = [r for r in result.records if r.error]
+    if failed:
+        lines.append("")
+        lines += [f"- FAILED {r.segment} seed={r.seed} {r.method}: {r.error}" for r in failed]
+    return "\n".join(lines)
+
+
+def _clean(x: object) -> object:
+    if isinstance(x, float):
+        return None if math.isnan(x) or math.isinf(x) else x
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def result_json(result: BenchResult, meta: dict) -> dict:
+    """The JSON-able document (see module docstring)."""
+    doc: dict = dict(result.table())
+    doc["_meta"] = {**meta, "config": asdict(result.config)}
+    doc["_runs"] = [asdict(r) for r in result.records]
+    return _clean(doc)
+
+
+def write_json(result: BenchResult, meta: dict, path: str | Path) -> None:
+    """Write `result_json` to `path` (sorted keys, strict JSON)."""
+    Path(path).write_text(json.dumps(result_json(result, meta), indent=1, sort_keys=True, allow_nan=False))
