@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from diffopt_core.errors import ConfigError
+from diffopt_core.io.bvh import read_text
 from diffopt_core.mocap.cli import register
 from diffopt_core.mocap.dataset import LICENCES, build_dataset
-from diffopt_core.io.bvh import read_text
+from diffopt_core.mocap.stats import archive_stats, format_stats
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", REPO.parent / "shared" / "data"))
@@ -53,6 +54,9 @@ def test_build_writes_the_archive(root: Path, tmp_path: Path):
     assert s.skipped_short == (LOOP,)
     assert [b[0] for b in s.broken] == ["bandai/dataset-2/broken.bvh"] and "truncated motion" in s.broken[0][1]
     assert s.duplicates == ((ICLONE_DUP, AMC),)
+    rows = {r["skeleton"]: r for r in archive_stats(tmp_path / "m.npz")}
+    assert rows["bandai"]["clips"] == 1 and 0.35 < rows["cmu_asf"]["femur"] < 0.5
+    assert "| bandai | 1 |" in format_stats(list(rows.values()))
     walk = d["joints"][:n_walk]
     speed = np.linalg.norm(walk[-1, 0, [0, 2]] - walk[0, 0, [0, 2]]) / ((len(walk) - 1) / 20.0)
     assert 1.0 < speed < 1.8

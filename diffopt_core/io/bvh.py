@@ -254,7 +254,8 @@ def parse_bvh(text: str, path: str = "<bvh>") -> BvhMotion:
     return _build(path, out, channels, data, frame_time)
 
 
-def _build(path: str, out: dict, channels: tuple[tuple[str, ...], ...], data: np.ndarray, frame_time: float) -> BvhMotion:
+def _build(path: str, out: dict, channels: tuple[tuple[str, ...], ...], data: np.ndarray,
+           frame_time: float) -> BvhMotion:
     J, T = len(channels), data.shape[0]
     rot = np.broadcast_to(np.eye(3), (T, J, 3, 3)).copy()
     pos = np.zeros((T, J, 3))

@@ -35,6 +35,9 @@ def main() -> None:
     rest = load_body().rest_joints(None).detach().cpu().numpy().astype(np.float64)
     for key, value in measure_constants(rest).items():
         print(f"{key} = {np.round(value, 4).tolist()}")
+    bone = lambda a, b: float(np.linalg.norm(rest[J[a]] - rest[J[b]]))  # noqa: E731
+    print(f"# rest body: femur {bone('left_knee', 'left_hip'):.3f} m, shin {bone('left_ankle', 'left_knee'):.3f} m, "
+          f"hip width {bone('left_hip', 'right_hip'):.3f} m, pelvis to neck {bone('neck', 'pelvis'):.3f} m")
 
 
 if __name__ == "__main__":

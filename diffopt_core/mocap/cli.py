@@ -9,6 +9,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from diffopt_core.mocap.dataset import LICENCES, build_dataset, find_duplicates, list_clips
+from diffopt_core.mocap.stats import archive_stats, format_stats
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -20,6 +21,11 @@ def _build(args: argparse.Namespace) -> int:
     for rel, err in summary.broken:
         print(f"broken: {rel}: {err}", file=sys.stderr)
     print(summary.line())
+    return 0
+
+
+def _stats(args: argparse.Namespace) -> int:
+    print(format_stats(archive_stats(Path(args.archive))))
     return 0
 
 
@@ -35,3 +41,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--min-seconds", type=float, default=2.0, help="skip clips shorter than this")
     b.add_argument("--workers", type=int, default=1, choices=(1, 2), help="parallel processes")
     b.set_defaults(func=_build)
+    st = sub.add_parser("stats", help="per-skeleton proportions and floor of a built archive (Markdown table)")
+    st.add_argument("archive", nargs="?", default="runs/mocap20.npz", help="npz written by `mocap build`")
+    st.set_defaults(func=_stats)

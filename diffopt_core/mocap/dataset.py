@@ -60,7 +60,8 @@ class DatasetSummary:
         return self.frames / self.fps / 3600.0
 
     def line(self) -> str:
-        groups = ", ".join(f"{g}: {c} clips / {f / self.fps / 3600:.2f} h" for g, (c, f) in sorted(self.per_group.items()))
+        groups = ", ".join(f"{g}: {c} clips / {f / self.fps / 3600:.2f} h"
+                           for g, (c, f) in sorted(self.per_group.items()))
         return (f"{self.out}: {self.clips} clips, {self.frames} frames at {self.fps:g} fps ({self.hours:.2f} h; "
                 f"{groups}); skipped {len(self.skipped_short)} short, {len(self.broken)} broken, "
                 f"{len(self.duplicates)} duplicates")

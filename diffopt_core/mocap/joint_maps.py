@@ -109,7 +109,8 @@ _ICLONE = SkeletonMap(
              "CC_Base_L_Forearm", "CC_Base_L_Hand"),
             ("CC_Base_R_Thigh", "CC_Base_R_Calf", "CC_Base_R_Foot", "CC_Base_R_ToeBase", "CC_Base_R_Upperarm",
              "CC_Base_R_Forearm", "CC_Base_R_Hand")),
-    neck="CC_Base_NeckTwist01", head="CC_Base_Head", spine_chain=("CC_Base_Waist", "CC_Base_Spine01", "CC_Base_Spine02"),
+    neck="CC_Base_NeckTwist01", head="CC_Base_Head",
+    spine_chain=("CC_Base_Waist", "CC_Base_Spine01", "CC_Base_Spine02"),
     unit_m=0.01, translation="add",
     notes="iClone CC rig (100 joints; 101 with RL_BoneRoot); a CC_Base_Hip root's channels are relative to its OFFSET.")
 

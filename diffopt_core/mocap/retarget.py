@@ -16,8 +16,14 @@ import numpy as np
 from diffopt_core.body.canonical import JOINT_INDEX, NUM_JOINTS
 from diffopt_core.errors import FormatError
 from diffopt_core.io import asfamc, bvh
-from diffopt_core.mocap.joint_maps import (COLLAR_WEIGHTS, FOOT_REST_HEIGHT, PELVIS_FRACTION, SKELETON_MAPS,
-                                           SPINE_FRACTIONS, SkeletonMap)
+from diffopt_core.mocap.joint_maps import (
+    COLLAR_WEIGHTS,
+    FOOT_REST_HEIGHT,
+    PELVIS_FRACTION,
+    SKELETON_MAPS,
+    SPINE_FRACTIONS,
+    SkeletonMap,
+)
 
 CMU_AMC_FPS = 120.0
 """AMC files store no frame rate; CMU's is 120 fps."""
