@@ -8,7 +8,9 @@ pelvis travelling the same distance (path length and start-to-end displacement) 
 upright on every frame (Blender's +Z up: head above pelvis above both ankles). Exit status 0 when every check
 passes, 1 otherwise; the measurements are printed as JSON.
 
-Without --npz it checks the real walk the tests use (Bandai mocap on the canonical body).
+Without --npz it checks the real walk the tests use (Bandai mocap on the canonical body). The result also
+gives the file sizes: the GLB's fixed cost (mesh, skin) and its bytes per second of motion, and the BVH's.
+`--sizes-only` prints just those, without Blender.
 Inside Blender only the standard library and `bpy` are used.
 """
 
@@ -150,12 +152,31 @@ def run_check(motion: object, workdir: Path, blender: str = "blender", timeout_s
     return compare(measured, root, len(root))
 
 
+def export_sizes(motion: object) -> dict:
+    """GLB and BVH sizes: total, and the marginal bytes per second of motion (from a 2-frame slice)."""
+    from diffopt_core.io.bvh_writer import to_bvh_text
+    from diffopt_core.io.glb import body_mesh_for, to_glb_bytes
+
+    mesh = body_mesh_for(motion)
+    T, fps = len(motion.root_trans), float(motion.fps)
+    short = type("Slice", (), {**vars(motion), "local_rotmats": motion.local_rotmats[:2],
+                               "root_trans": motion.root_trans[:2], "cam_R": motion.cam_R[:2],
+                               "cam_t": motion.cam_t[:2], "cam_intrinsics": motion.cam_intrinsics[:2]})
+    out = {"frames": T, "fps": fps, "seconds": T / fps}
+    for kind, size_of in (("glb", lambda m: len(to_glb_bytes(m, mesh))), ("bvh", lambda m: len(to_bvh_text(m)))):
+        full, two = size_of(motion), size_of(short)
+        out[kind] = {"bytes": full, "bytes_per_second": (full - two) / ((T - 2) / fps),
+                     "fixed_bytes": two - 2 * (full - two) / (T - 2)}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--npz", type=Path, help="motion.npz to check (default: the tests' real walk)")
     parser.add_argument("--out", type=Path, help="where to write the GLB/BVH (default: a temporary folder)")
     parser.add_argument("--json", type=Path, help="also write the result here")
     parser.add_argument("--blender", default=shutil.which("blender") or "blender")
+    parser.add_argument("--sizes-only", action="store_true", help="print the export sizes only (no Blender)")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     if args.npz is not None:
@@ -167,8 +188,12 @@ def main(argv: list[str] | None = None) -> int:
         from test_export_common import real_motion
 
         motion = real_motion()
+    if args.sizes_only:
+        print(json.dumps(export_sizes(motion), indent=2))
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         result = run_check(motion, args.out or Path(tmp), args.blender)
+    result["sizes"] = export_sizes(motion)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
