@@ -10,9 +10,10 @@ frame whose presentation time is nearest (frames are repeated or dropped, never 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -20,6 +21,7 @@ import numpy as np
 from diffopt_core.errors import VideoError
 
 MAX_FPS = 240.0
+T_ = TypeVar("T_")
 
 
 @dataclass(frozen=True)
@@ -100,19 +102,41 @@ def probe_video(path: str | Path) -> VideoInfo:
     return VideoInfo(str(path), (int(w), int(h)), fps, count, duration, rotation, backend)
 
 
+def resample_stream(items: Iterable[tuple[float, T_]], fps: float, start_s: float = 0.0,
+                    end_s: float | None = None) -> Iterator[tuple[int, float, T_]]:
+    """Nearest-neighbour resampling of a timestamped stream onto the grid start_s + k / fps (k = 0, 1, ...,
+    up to end_s, exclusive, or half a period past the last item). Yields (k, item time, item); an item is
+    repeated when the stream stalls and skipped when it bursts. A grid time exactly between two items takes the
+    earlier. Item times must not decrease; only one item is held at a time."""
+    k = 0
+    stop = np.inf if end_s is None else end_s - 1e-9
+    prev: tuple[float, T_] | None = None
+
+    def emit_until(limit_t: float, item: tuple[float, T_]) -> Iterator[tuple[int, float, T_]]:
+        nonlocal k
+        while True:
+            grid_t = start_s + k / fps
+            if grid_t > limit_t + 1e-9 or grid_t >= stop:
+                return
+            yield k, item[0], item[1]
+            k += 1
+
+    for ts, payload in items:
+        if prev is not None:
+            ts = max(ts, prev[0])
+            yield from emit_until(0.5 * (prev[0] + ts), prev)
+            if start_s + k / fps >= stop:
+                return
+        prev = (ts, payload)
+    if prev is not None:
+        yield from emit_until(prev[0] + 0.5 / fps - 1e-6, prev)
+
+
 def resample_indices(timestamps_s: np.ndarray, fps: float, start_s: float = 0.0,
                      end_s: float | None = None) -> np.ndarray:
-    """For each output time start_s + k / fps (up to end_s or the last timestamp), the index of the nearest
-    decoded frame. `timestamps_s` must be non-decreasing."""
-    ts = np.asarray(timestamps_s, dtype=np.float64)
-    if ts.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    stop = ts[-1] + 0.5 / fps if end_s is None else min(end_s, ts[-1] + 0.5 / fps)
-    grid = start_s + np.arange(max(0, int(np.ceil((stop - start_s) * fps - 1e-9)))) / fps
-    right = np.clip(np.searchsorted(ts, grid), 0, ts.size - 1)
-    left = np.clip(right - 1, 0, ts.size - 1)
-    pick_left = np.abs(grid - ts[left]) <= np.abs(ts[right] - grid)
-    return np.where(pick_left, left, right).astype(np.int64)
+    """For each output grid time, the index of the decoded frame `resample_stream` picks."""
+    picked = resample_stream(((float(t), i) for i, t in enumerate(timestamps_s)), fps, start_s, end_s)
+    return np.array([i for _, _, i in picked], dtype=np.int64)
 
 
 def output_fps(info: VideoInfo, config: DecodeConfig) -> float:
@@ -166,42 +190,29 @@ def iter_frames(path: str | Path, config: DecodeConfig = DecodeConfig(), info: V
         raise VideoError(f"{path}: the clip has {n_expected} frames at {fps:g} fps, over the limit of "
                          f"{config.max_frames}; trim it with start/end")
     cap = _open(path)
-    out_index, decoded = 0, 0
-    prev: tuple[float, np.ndarray] | None = None
-    stop = np.inf if config.end_s is None else config.end_s - 1e-9
+    counter = {"decoded": 0}
 
-    def emit_until(limit_t: float, frame: tuple[float, np.ndarray]) -> Iterator[Frame]:
-        # Nearest-frame resampling: a grid time belongs to `frame` while it lies before `limit_t`.
-        nonlocal out_index
-        while True:
-            grid_t = config.start_s + out_index / fps
-            if grid_t >= limit_t or grid_t >= stop:
-                return
-            if out_index >= config.max_frames:
-                raise VideoError(f"{path}: more than {config.max_frames} output frames; trim it with start/end")
-            small, scale = _downscale(frame[1], config.max_side)
-            yield Frame(out_index, frame[0], small, scale)
-            out_index += 1
-
-    try:
-        if config.start_s > 0:
-            cap.set(cv2.CAP_PROP_POS_MSEC, max(0.0, config.start_s - 1.0) * 1000.0)
+    def decoded_frames() -> Iterator[tuple[float, np.ndarray]]:
         while True:
             ok, image = cap.read()
             if not ok or image is None:
-                break
-            decoded += 1
-            ts = float(cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
-            if prev is not None:
-                ts = max(ts, prev[0] + 1e-6)
-                yield from emit_until(0.5 * (prev[0] + ts), prev)
-                if config.start_s + out_index / fps >= stop:
-                    break
-            prev = (ts, image)
-        if prev is not None:
-            yield from emit_until(prev[0] + 0.5 / fps, prev)
+                return
+            counter["decoded"] += 1
+            yield float(cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0, image
+
+    out_index = 0
+    try:
+        if config.start_s > 0:
+            cap.set(cv2.CAP_PROP_POS_MSEC, max(0.0, config.start_s - 1.0) * 1000.0)
+        for k, ts, image in resample_stream(decoded_frames(), fps, config.start_s, config.end_s):
+            if k >= config.max_frames:
+                raise VideoError(f"{path}: more than {config.max_frames} output frames; trim it with start/end")
+            small, scale = _downscale(image, config.max_side)
+            yield Frame(k, ts, small, scale)
+            out_index = k + 1
     finally:
         cap.release()
+    decoded = counter["decoded"]
     if out_index == 0:
         raise VideoError(f"{path}: no frame decoded between {config.start_s} s and "
                          f"{'the end' if config.end_s is None else f'{config.end_s} s'}")

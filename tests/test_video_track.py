@@ -1,0 +1,117 @@
+"""The whole front-end on the real clips (trimmed to fit the test budget), the CLI, frames without a person."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from diffopt_core.cli import main
+from diffopt_core.errors import VideoError
+from diffopt_core.io.bundle import load_bundle
+from diffopt_core.video.decode import DecodeConfig
+from diffopt_core.video.track import TrackConfig, track_video, track_video_detailed
+
+DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
+VIDEOS = DATA / "videos"
+
+if importlib.util.find_spec("mediapipe") is None:
+    if os.environ.get("CI"):
+        raise RuntimeError("CI must install the video extra: pip install -e '.[video]' (mediapipe==0.10.14)")
+    pytest.skip("optional extra 'video' (mediapipe==0.10.14) is not installed", allow_module_level=True)
+
+
+def _track(name: str, end_s: float, **kw):
+    return track_video_detailed(VIDEOS / name, TrackConfig(decode=DecodeConfig(end_s=end_s), **kw))
+
+
+def test_static_clip_is_static() -> None:
+    r = _track("juggle_static.mp4", 1.0)
+    s = r.summary()
+    assert s["frames"] == 24
+    assert s["person_share"] > 0.95 and s["mean_keypoint_conf"] > 0.8
+    assert r.camera.static and s["camera_max_rotation_deg"] < 0.3
+    assert np.allclose(r.bundle.cam_t, 0.0)
+    # Static camera: every frame has the same world-to-camera rotation, world +Y along the estimated up.
+    assert np.allclose(r.bundle.cam_R, r.bundle.cam_R[0])
+    assert np.allclose(r.bundle.cam_R[0] @ [0, 1.0, 0], r.up_cam0)
+    # The juggler stands facing the camera: pelvis forward (+Z) points back at the camera (-z), pelvis up is -y.
+    R0 = r.bundle.init_local_rotmats[:, 0]
+    assert np.median(R0[:, 2, 2]) < -0.8 and np.median(R0[:, 1, 1]) < -0.8
+    assert 1.5 < np.median(r.bundle.init_root_cam[:, 2]) < 8.0  # metres in front of the camera
+
+
+def test_panning_clip_moves() -> None:
+    r = _track("runner_pan.mp4", 1.2)
+    assert r.summary()["person_share"] > 0.95
+    assert not r.camera.static
+    assert r.camera.max_rotation_deg > 1.0
+    # Keypoints in full-resolution pixels of the 1920x1088 frame, on the runner (image middle band).
+    kp = r.bundle.keypoints
+    assert r.bundle.image_size == (1920, 1088)
+    assert 200 < np.nanmedian(kp[..., 0]) < 1700 and 100 < np.nanmedian(kp[..., 1]) < 1000
+
+
+def test_following_clip_moves() -> None:
+    r = _track("walker_follow.mp4", 1.0)
+    assert not r.camera.static
+    assert r.camera.translating.mean() > 0.5  # a forward dolly: parallax, not a rotation
+    assert np.linalg.norm(r.bundle.cam_t[-1]) > 0.0
+
+
+def test_frames_without_person_have_zero_confidence(tmp_path: Path) -> None:
+    # 8 black frames, then 12 frames of the juggler.
+    cap = cv2.VideoCapture(str(VIDEOS / "juggle_static.mp4"))
+    path = tmp_path / "gap.mp4"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 24, (640, 360))
+    for i in range(20):
+        ok, frame = cap.read()
+        assert ok
+        small = cv2.resize(frame, (640, 360))
+        writer.write(np.zeros_like(small) if i < 8 else small)
+    writer.release()
+    cap.release()
+    bundle = track_video(path)
+    kp = bundle.keypoints
+    assert kp.shape == (20, 17, 3)
+    assert np.all(kp[:8, :, 2] == 0.0)  # x, y of undetected keypoints are ignored (docs/bundle.md)
+    assert (kp[12:, :, 2].mean(1) > 0.5).all()
+    assert np.isfinite(bundle.init_local_rotmats).all()
+    assert np.allclose(bundle.init_local_rotmats[:8], bundle.init_local_rotmats[8])
+
+
+def test_no_person_at_all_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mp4"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, (320, 240))
+    for i in range(6):
+        writer.write(np.full((240, 320, 3), 40 * i, np.uint8))
+    writer.release()
+    with pytest.raises(VideoError, match="a person was found in 0 of 6 frames"):
+        track_video(path)
+
+
+def test_cli_track_writes_bundle_and_preview(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "dribble.npz"
+    code = main(["track", str(VIDEOS / "dribble_handheld.mp4"), "--out", str(out), "--end", "1.0",
+                 "--fov", "65", "--max-side", "480"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    bundle = load_bundle(out)
+    assert bundle.num_frames == summary["frames"] == 12
+    assert bundle.image_size == (1080, 1920)  # portrait
+    assert bundle.cam_intrinsics[0, 0] == pytest.approx(960.0 / np.tan(np.radians(32.5)))
+    assert summary["person_share"] > 0.9
+    sheet = cv2.imread(summary["preview"])
+    assert sheet is not None and sheet.shape[0] > 100 and sheet.shape[1] == 4 * 320
+
+
+def test_cli_track_bad_video(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"\x00" * 1000)
+    assert main(["track", str(junk), "--out", str(tmp_path / "b.npz")]) == 2
+    assert "not a readable video" in capsys.readouterr().err
