@@ -87,7 +87,7 @@ class Settings(BaseSettings):
     pipeline: str = "diffopt_core.pipeline:run_pipeline"
     """`module:function` the worker runs for a job."""
     fit_overrides: str = ""
-    """JSON object of FitConfig overrides for every job, e.g. {"iters": {"warmup": 200}}; empty = presets as is."""
+    """JSON {preset: FitConfig overrides}, e.g. {"fast": {"iters": {"warmup": 100}}}; empty = presets as shipped."""
     idempotency_ttl_s: float = 24 * 3600.0
     """How long an Idempotency-Key answer is replayed."""
     idempotency_in_flight_s: float = 3600.0
@@ -103,13 +103,20 @@ class Settings(BaseSettings):
                     raise ValueError(f"{name} must name a server database/broker in production, got {url!r}")
         if self.fit_overrides:
             try:
-                if not isinstance(json.loads(self.fit_overrides), dict):
+                table = json.loads(self.fit_overrides)
+                if not isinstance(table, dict) or not all(isinstance(v, dict) for v in table.values()):
                     raise ValueError
             except ValueError:
-                raise ValueError(f"fit_overrides must be a JSON object, got {self.fit_overrides!r}") from None
+                raise ValueError(f"fit_overrides must be a JSON object of objects, got {self.fit_overrides!r}") from None
+            unknown = sorted(set(table) - {"fast", "default", "best"})
+            if unknown:
+                raise ValueError(f"fit_overrides has unknown preset(s) {unknown}; use fast, default, best")
         if self.upload_backend == "s3" and not self.s3_bucket:
             raise ValueError("upload_backend=s3 needs DIFFOPT_S3_BUCKET")
         return self
+
+    def fit_overrides_for(self, preset: str) -> dict:
+        return dict(json.loads(self.fit_overrides).get(preset, {})) if self.fit_overrides else {}
 
     @property
     def resolved_database_url(self) -> str:

@@ -25,14 +25,23 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
-@pytest.fixture
-def sqlite_url(tmp_path: Path) -> str:
-    """A fresh SQLite database migrated with `alembic upgrade head`."""
+@pytest.fixture(scope="session")
+def _migrated_sqlite(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from app.db.session import upgrade
 
-    url = f"sqlite:///{tmp_path / 'service.sqlite3'}"
-    upgrade(url)
-    return url
+    path = tmp_path_factory.mktemp("sqlite-template") / "template.sqlite3"
+    upgrade(f"sqlite:///{path}")
+    return path
+
+
+@pytest.fixture
+def sqlite_url(tmp_path: Path, _migrated_sqlite: Path) -> str:
+    """A fresh SQLite database for this test: a copy of one migrated with `alembic upgrade head`."""
+    import shutil
+
+    path = tmp_path / "service.sqlite3"
+    shutil.copyfile(_migrated_sqlite, path)
+    return f"sqlite:///{path}"
 
 
 @pytest.fixture(scope="session")

@@ -30,6 +30,15 @@ def create_celery() -> Celery:
 app = create_celery()
 
 
+@signals.worker_init.connect
+def _preload(**_: object) -> None:
+    """Import the heavy modules once in the main process, so each forked child (and its replacement after a
+    crash) starts its first job at once."""
+    import diffopt_core.fit  # noqa: F401
+    import diffopt_core.pipeline  # noqa: F401
+    import diffopt_core.prior  # noqa: F401
+
+
 @signals.worker_process_init.connect
 def _limit_threads(**_: object) -> None:
     from worker.runtime import set_torch_threads

@@ -48,6 +48,11 @@ def is_lost(job: Job, settings: Settings) -> bool:
     return beat is None or (utcnow() - beat).total_seconds() > settings.heartbeat_timeout_s
 
 
+def lost_message(attempts: int, limit: int) -> str:
+    return (f"the worker running this job died {attempts} times (limit {limit}); the job may need more memory "
+            "or time than a worker has")
+
+
 def end_job(session: Session, job: Job, status: str, code: str | None, message: str | None) -> None:
     job.status, job.error_code, job.error_message, job.finished_at = status, code, message, utcnow()
     job.worker_pid = None
@@ -65,9 +70,7 @@ def claim(session: Session, job_id: str, settings: Settings) -> Claim | None:
     if job.status == "running" and not is_lost(job, settings):
         return None
     if job.attempts >= settings.max_attempts:
-        end_job(session, job, "failed", "worker_lost",
-                f"the job was started {job.attempts} times and its worker died each time "
-                f"(limit {settings.max_attempts}); it may need more memory or time than a worker has")
+        end_job(session, job, "failed", "worker_lost", lost_message(job.attempts, settings.max_attempts))
         session.commit()
         return None
     now = utcnow()
@@ -110,10 +113,12 @@ def finish(session: Session, job_id: str, status: str, code: str | None = None, 
     for art in artifacts:
         data = art.path.read_bytes()
         digest = hashlib.sha256(data).hexdigest()
-        if session.get(ArtifactBlob, digest) is None:
+        if session.get(ArtifactBlob, digest) is None:  # content-addressed: identical files are stored once
             session.add(ArtifactBlob(key=digest, size=len(data), data=data))
+            session.flush()
         session.add(Artifact(job_id=job_id, name=art.name, media_type=art.media_type, size=len(data),
                              sha256=digest, storage_key=digest))
+        session.flush()
     end_job(session, job, status, code, message)
     if status == "succeeded":
         job.progress, job.stage = 1.0, "done"

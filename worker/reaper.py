@@ -17,7 +17,7 @@ from app.db.session import session_scope
 from app.settings import Settings
 from app.storage import make_upload_store
 from app.uploads import remove_stale_staging
-from worker.jobstate import end_job, is_lost
+from worker.jobstate import end_job, is_lost, lost_message
 
 log = logging.getLogger("diffopt.reaper")
 
@@ -31,8 +31,7 @@ def reap_once(settings: Settings) -> dict[str, int]:
             if not is_lost(job, settings):
                 continue
             if job.attempts >= settings.max_attempts:
-                end_job(s, job, "failed", "worker_lost",
-                        f"the worker running this job stopped (attempt {job.attempts} of {settings.max_attempts})")
+                end_job(s, job, "failed", "worker_lost", lost_message(job.attempts, settings.max_attempts))
                 counts["failed"] += 1
             else:
                 job.status, job.stage, job.worker_pid = "queued", "requeued", None

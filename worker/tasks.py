@@ -7,7 +7,6 @@ the core's machine-readable code (BundleError -> invalid_bundle, VideoError -> i
 
 from __future__ import annotations
 
-import json
 import logging
 import shutil
 import tempfile
@@ -73,7 +72,7 @@ def _options(raw: dict, settings: Settings) -> PipelineOptions:
     return PipelineOptions(preset=raw.get("preset", "default"), body_model=raw.get("body_model", "anny-canonical-22"),
                            fps=raw.get("fps"), trim_start_s=raw.get("trim_start_s"), trim_end_s=raw.get("trim_end_s"),
                            exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads,
-                           fit_overrides=json.loads(settings.fit_overrides) if settings.fit_overrides else {})
+                           fit_overrides=settings.fit_overrides_for(raw.get("preset", "default")))
 
 
 @app.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
@@ -122,14 +121,28 @@ def execute(settings: Settings, claim: jobstate.Claim) -> str:
     try:
         if beat.lost:
             return "lost"
-        session = get_sessionmaker(settings.resolved_database_url)()
-        try:
-            if not jobstate.finish(session, claim.job_id, status, code, message, artifacts if status == "succeeded" else []):
-                return "lost"
-        finally:
-            session.close()
+        if not _record(settings, claim.job_id, status, code, message, artifacts if status == "succeeded" else []):
+            return "lost"
         if settings.upload_retention_s <= 0 and claim.input_key:
             store.delete(claim.input_key)
         return status
     finally:
         shutil.rmtree(out_dir, ignore_errors=True)
+
+
+def _record(settings: Settings, job_id: str, status: str, code: str | None, message: str | None,
+            artifacts: list) -> bool:
+    """Store the outcome; if the artifacts cannot be stored, the job fails with that reason instead."""
+    session = get_sessionmaker(settings.resolved_database_url)()
+    try:
+        try:
+            return jobstate.finish(session, job_id, status, code, message, artifacts)
+        except OperationalError:
+            raise
+        except Exception as exc:
+            log.exception("job %s: storing the outcome failed", job_id)
+            session.rollback()
+            return jobstate.finish(session, job_id, "failed", "storage_error",
+                                   f"the results could not be stored: {exc.__class__.__name__}: {exc}"[:2000])
+    finally:
+        session.close()
