@@ -4,8 +4,8 @@
    heuristic, done as the linear least-squares perspective solve of SPIN/HMR: the initial pose's 3D keypoints
    plus an unknown translation must project onto the detected 2D keypoints); frames with too few detections are
    interpolated.
-2. Monocular-SLAM scale: the camera translation scale s under which the stance foot stays planted (least
-   squares on the lower foot's world displacement); SLAM scale is otherwise arbitrary.
+2. Monocular-SLAM scale: the camera translation scale s under which, on every frame, one foot stays planted
+   (robust 1D search); SLAM scale is otherwise arbitrary.
 3. Gravity: the mean torso direction (pelvis to spine3) of the initial poses is taken as up; the world is rotated
    so that it is +Y, the first frame's heading becomes +Z and the first pelvis, projected to the floor (5th
    percentile of foot height), becomes the origin.
@@ -27,6 +27,7 @@ from diffopt_core.io.bundle import TrackBundle
 
 MIN_KEYPOINTS = 4
 MIN_DEPTH_M = 0.3
+SCALE_SMOOTHING_S = 0.05 # depth noise of the initial poses and camera shake dwarf a foot's per-frame motion
 
 
 @dataclass
@@ -88,33 +89,38 @@ def _interpolate_invalid(values: Tensor, valid: Tensor) -> Tensor:
     return out
 
 
-def stance_foot_scale(feet_rel: Tensor, C: Tensor, up: Tensor) -> float:
+def smooth_in_time(x: Tensor, fps: float, sigma_s: float) -> Tensor:
+    """Gaussian smoothing along the first axis (edges replicated); sigma in seconds."""
+    sigma = sigma_s * fps
+    if sigma < 0.5 or x.shape[0] < 3:
+        return x
+    r = int(3 * sigma)
+    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
+    k = k / k.sum()
+    flat = x.reshape(x.shape[0], -1).T[:, None]  # (D, 1, T)
+    padded = torch.nn.functional.pad(flat, (r, r), mode="replicate")
+    return torch.nn.functional.conv1d(padded, k[None, None]).squeeze(1).T.reshape(x.shape)
+
+
+def stance_foot_scale(feet_rel: Tensor, C: Tensor) -> float:
     """SLAM scale s from the zero-velocity of the stance foot.
 
-    feet_rel (T, 2, 3): left/right toe joints relative to the camera, rotated into the SLAM world; C (T, 3): SLAM
-    camera centres. A foot's world position is feet_rel + s C; on each frame the lower foot (along `up`) is taken
-    as planted, and s minimises its displacement (least squares, refitted once without the worst 20%).
+    feet_rel (T, 2, 3): left/right toe joints relative to the camera, rotated into the SLAM world, smoothed in
+    time; C (T, 3): SLAM camera centres, smoothed alike. A foot's world displacement is d feet_rel + s dC; on every
+    frame at least one foot is (nearly) planted, so s minimises sum_t rho(min_foot |d feet_rel + s dC|) over a log
+    grid, rho robust (Geman-McClure at 2 cm/frame). No foot has to be labelled, so no gravity estimate is needed.
     Returns 1 when the camera centre barely moves (the scale then does not matter).
     """
-    if C.shape[0] < 2:
+    if C.shape[0] < 3:
         return 1.0
     dC = C[1:] - C[:-1]
     if float(dC.norm(dim=-1).sum()) < 1e-6 * max(1.0, float(C.norm(dim=-1).max())):
         return 1.0
-    height = feet_rel @ up  # (T, 2); the s C term shifts both feet alike, so the lower foot does not depend on s
-    stance = height[:-1].argmin(1)
-    idx = torch.arange(C.shape[0] - 1)
-    da = feet_rel[1:][idx, stance] - feet_rel[:-1][idx, stance]
-    keep = torch.ones(da.shape[0], dtype=torch.bool)
-    s = 1.0
-    for _ in range(2):
-        denom = float((dC[keep] ** 2).sum())
-        if denom < 1e-12:
-            return 1.0
-        s = -float((da[keep] * dC[keep]).sum()) / denom
-        resid = (da + s * dC).norm(dim=-1)
-        keep = resid <= torch.quantile(resid, 0.8)
-    return float(np.clip(s, 1e-3, 1e3)) if np.isfinite(s) and s > 0 else 1.0
+    da = feet_rel[1:] - feet_rel[:-1]  # (T-1, 2, 3)
+    grid = torch.logspace(-3, 3, 601, dtype=da.dtype)
+    speed = (da[None] + grid[:, None, None, None] * dC[None, :, None]).norm(dim=-1).amin(-1)  # (G, T-1)
+    rho = speed**2 / (speed**2 + 0.02**2)
+    return float(grid[rho.sum(1).argmin()])
 
 
 def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
@@ -147,8 +153,10 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
     G_w1 = Rt[:, None] @ G_c
     torso = (joints_c[:, JOINT_INDEX["spine3"]] - joints_c[:, 0])
     up = torch.nn.functional.normalize((Rt @ torso[..., None])[..., 0].mean(0), dim=0)
-    toes = joints_c[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]]] + p_cam[:, None]
-    s = stance_foot_scale((Rt[:, None] @ toes[..., None])[..., 0], C, up)
+    feet = [JOINT_INDEX[n] for n in ("left_ankle", "left_foot", "right_ankle", "right_foot")]
+    toes = joints_c[:, feet] + p_cam[:, None]
+    feet_rel = smooth_in_time((Rt[:, None] @ toes[..., None])[..., 0], bundle.fps, SCALE_SMOOTHING_S)
+    s = stance_foot_scale(feet_rel, smooth_in_time(C, bundle.fps, SCALE_SMOOTHING_S))
     p_w1 = a + s * C
     A = rotation_between(up, torch.tensor([0.0, 1.0, 0.0], dtype=f64))
     yaw = heading_angle(A @ G_w1[0, 0])
