@@ -90,7 +90,9 @@ def slam_camera(R_true: np.ndarray, centre_true: np.ndarray, fps: float, cfg: Sl
     rate = np.deg2rad(cfg.rot_drift_deg_per_s) / fps
     axis = bandlimited_noise(rng, (T, 3), fps, 0.05)
     axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
-    rot_drift = Rotation.from_rotvec(np.cumsum(rate * axis, axis=0)).as_matrix()
+    steps_rot = rate * axis
+    steps_rot[0] = 0.0
+    rot_drift = Rotation.from_rotvec(np.cumsum(steps_rot, axis=0)).as_matrix()
     R = R_true @ R_slam_from_world.T @ rot_drift
     t = -np.einsum("tij,tj->ti", R, centre)
     return R, t, scale

@@ -75,25 +75,31 @@ def bone_lengths(joints: np.ndarray) -> np.ndarray:
 
 
 def fit_shape(target_lengths: np.ndarray, body: CanonicalBody, reg: float = 1e-4,
-              iters: int = 60) -> tuple[np.ndarray, float]:
-    """Shape coefficients whose rest bone lengths best match `target_lengths` (21,): (shape, RMS residual in mm)."""
-    target = torch.as_tensor(target_lengths, dtype=torch.float64)
-    shape = torch.zeros(body.num_shape, dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.LBFGS([shape], lr=1.0, max_iter=iters, line_search_fn="strong_wolfe")
+              iters: int = 30) -> tuple[np.ndarray, float]:
+    """Shape coefficients whose rest bone lengths best match `target_lengths` (21,): (shape, RMS residual in mm).
 
-    def closure() -> torch.Tensor:
-        opt.zero_grad()
-        rest = body.rest_joints(shape)
-        lengths = (rest[_CHILD] - rest[_PARENT]).norm(dim=-1)
-        loss = ((lengths - target) ** 2).sum() + reg * (shape ** 2).sum()
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    with torch.no_grad():
-        rest = body.rest_joints(shape)
-        resid = (rest[_CHILD] - rest[_PARENT]).norm(dim=-1) - target
-    return shape.detach().numpy().copy(), float(resid.pow(2).mean().sqrt() * 1000.0)
+    Minimises sum (l_b(shape) - L_b)^2 + reg |shape|^2 by damped Gauss-Newton; rest joints are linear in the
+    shape, so only their rows of the shape space are used.
+    """
+    V = body.num_vertices
+    j_mean = body.mean[V:V + NUM_JOINTS].numpy()
+    j_basis = body.basis[:, V:V + NUM_JOINTS].numpy()  # (S, 22, 3)
+    d_mean = j_mean[_CHILD] - j_mean[_PARENT]  # (21, 3)
+    d_basis = j_basis[:, _CHILD] - j_basis[:, _PARENT]  # (S, 21, 3)
+    target = np.asarray(target_lengths, dtype=np.float64)
+    shape = np.zeros(body.num_shape)
+    for _ in range(iters):
+        d = d_mean + np.einsum("s,sbc->bc", shape, d_basis)
+        length = np.linalg.norm(d, axis=-1)
+        r = length - target
+        Jac = np.einsum("bc,sbc->bs", d / length[:, None], d_basis)  # (21, S)
+        step = np.linalg.solve(Jac.T @ Jac + (reg + 1e-6) * np.eye(shape.size), -(Jac.T @ r + reg * shape))
+        shape = shape + step
+        if np.abs(step).max() < 1e-10:
+            break
+    d = d_mean + np.einsum("s,sbc->bc", shape, d_basis)
+    resid = np.linalg.norm(d, axis=-1) - target
+    return shape, float(np.sqrt(np.mean(resid ** 2)) * 1000.0)
 
 
 def build_ground_truth(clip: MocapClip, fps: float, start: int = 0, num_frames: int | None = None,
