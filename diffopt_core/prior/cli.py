@@ -80,7 +80,8 @@ def _eval(args: argparse.Namespace) -> int:
     if "samples" in args.parts:
         report["samples"] = ev.sample_report(model, clips, args.num, args.frames, args.ddim_steps)
     if "regulariser" in args.parts:
-        sds = SDSConfig(t_min=args.t_min, t_max=args.t_max, window=args.window, windows_per_step=args.windows)
+        sds = SDSConfig(t_min=args.t_min, t_max=args.t_max, window=args.sds_window, windows_per_step=args.windows,
+                        weighting=args.weighting)
         reg = replace(RegulariseConfig(), iters=args.iters, sds_weight=args.sds_weight)
         report["regulariser"] = ev.regulariser_report(model, clips, args.reg_clips, args.reg_frames, sds, reg,
                                                       args.multi_steps)
@@ -115,17 +116,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--groups", nargs="+", choices=("bandai", "cmu"), default=None,
                    help="data groups (default all); `--groups cmu` gives a permissively licensed prior")
     t.add_argument("--batch", type=_positive(int), default=32)
-    t.add_argument("--window", type=_positive(int), default=120)
+    t.add_argument("--window", type=_positive(int), default=64, help="training window, frames at 20 fps")
     t.add_argument("--lr", type=_positive(float), default=4e-4)
-    t.add_argument("--width", type=_positive(int), default=256)
+    t.add_argument("--width", type=_positive(int), default=192)
     t.add_argument("--layers", type=_positive(int), default=4)
     t.add_argument("--heads", type=_positive(int), default=4)
-    t.add_argument("--threads", type=_positive(int), default=2)
+    t.add_argument("--threads", type=_positive(int), default=1,
+                   help="torch threads (1 is faster than 2 on a shared 2-core machine)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 
     s = sub.add_parser("sample", help="draw unconditional motions from the prior")
-    s.add_argument("--frames", type=_positive(int), default=196, help="frames at 20 fps (<= the model's window)")
+    s.add_argument("--frames", type=_positive(int), default=196, help="frames at 20 fps; longer than the model's window "
+                   "= chained windows")
     s.add_argument("--num", type=_positive(int), default=1)
     s.add_argument("--out", required=True, help="output .npz")
     s.add_argument("--ddim-steps", type=_positive(int), default=50)
@@ -141,9 +144,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--parts", nargs="+", choices=("val", "samples", "regulariser"),
                    default=["val", "samples", "regulariser"])
     e.add_argument("--out", default=None, help="write the JSON report here too")
-    e.add_argument("--window", type=_positive(int), default=120)
+    e.add_argument("--window", type=_positive(int), default=64, help="validation window (frames)")
+    e.add_argument("--sds-window", type=_positive(int), default=None, help="default: the training window")
+    e.add_argument("--weighting", choices=("constant", "sigma"), default=SDSConfig.weighting)
     e.add_argument("--num", type=_positive(int), default=50, help="samples / real windows for the statistics")
-    e.add_argument("--frames", type=_positive(int), default=120)
+    e.add_argument("--frames", type=_positive(int), default=100, help="frames per sample / real window")
     e.add_argument("--ddim-steps", type=_positive(int), default=50)
     e.add_argument("--reg-clips", type=_positive(int), default=8)
     e.add_argument("--reg-frames", type=_positive(int), default=160)

@@ -24,7 +24,7 @@ class DenoiserConfig:
 
     feature_dim: int = FEATURE_DIM
     """Features per frame (137 for the position-only HumanML3D layout)."""
-    width: int = 256
+    width: int = 192
     """Transformer model width."""
     layers: int = 4
     """Number of encoder layers."""

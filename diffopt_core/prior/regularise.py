@@ -53,11 +53,12 @@ def corrupt(clean: Tensor, cfg: CorruptionConfig, generator: torch.Generator) ->
 
 
 def errors_mm(motion: Tensor, clean: Tensor) -> dict[str, float]:
-    """MPJPE and acceleration error of `motion` against `clean`, both (T, 22, 3), in mm."""
+    """MPJPE, pelvis-relative MPJPE and acceleration error of `motion` against `clean` (T, 22, 3), in mm."""
     mpjpe = (motion - clean).norm(dim=-1).mean()
+    rel = ((motion - motion[:, :1]) - (clean - clean[:, :1])).norm(dim=-1)[:, 1:].mean()
     acc = lambda m: m[2:] - 2 * m[1:-1] + m[:-2]  # noqa: E731
     acc_err = (acc(motion) - acc(clean)).norm(dim=-1).mean()
-    return {"mpjpe_mm": float(mpjpe) * 1000, "accel_mm": float(acc_err) * 1000}
+    return {"mpjpe_mm": float(mpjpe) * 1000, "rel_mpjpe_mm": float(rel) * 1000, "accel_mm": float(acc_err) * 1000}
 
 
 def regularise(corrupted: Tensor, prior: MotionPrior | None, fps: float, cfg: RegulariseConfig,

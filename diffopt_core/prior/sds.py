@@ -33,8 +33,9 @@ class SDSConfig:
     """Largest diffusion step drawn (inclusive)."""
     weighting: str = "constant"
     """w(t): 'constant' (1) or 'sigma' (sqrt(1 - alpha_bar_t), down-weights small t)."""
-    window: int = 120
-    """Window length in frames at 20 fps (clamped to the denoiser's max_frames; shorter motions use all frames)."""
+    window: int | None = None
+    """Window length in frames at 20 fps; None = the window the checkpoint was trained on. Shorter motions use
+    all their frames."""
     windows_per_step: int = 2
     """Windows (each with its own t and noise) per loss evaluation."""
     ddim_steps: int = 1
@@ -45,7 +46,7 @@ class SDSConfig:
             raise ConfigError(f"need 0 <= t_min <= t_max <= 999, got t_min={self.t_min}, t_max={self.t_max}")
         if self.weighting not in WEIGHTINGS:
             raise ConfigError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
-        if self.window < 2 or self.windows_per_step < 1 or self.ddim_steps < 1:
+        if (self.window is not None and self.window < 2) or self.windows_per_step < 1 or self.ddim_steps < 1:
             raise ConfigError("window must be >= 2, windows_per_step >= 1 and ddim_steps >= 1")
 
 
@@ -79,7 +80,8 @@ class DiffusionPrior:
         cfg = self.config
         x = self.normalised_features(joints_world, fps)
         n = x.shape[0]
-        L = min(cfg.window, self.model.denoiser.config.max_frames, n)
+        window = cfg.window or int(self.model.meta.get("window", self.model.denoiser.config.max_frames))
+        L = min(window, self.model.denoiser.config.max_frames, n)
         K = cfg.windows_per_step
         starts = torch.randint(0, n - L + 1, (K,), generator=generator)
         t = torch.randint(cfg.t_min, cfg.t_max + 1, (K,), generator=generator)

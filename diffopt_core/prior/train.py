@@ -37,8 +37,8 @@ class TrainConfig:
     """Wall-clock limit; training stops at whichever of steps / minutes comes first."""
     batch: int = 32
     """Windows per batch."""
-    window: int = 120
-    """Window length in frames at 20 fps."""
+    window: int = 64
+    """Window length in frames at 20 fps (64 keeps 76% of the clips usable; the median clip is 99 frames)."""
     short_window_prob: float = 0.25
     """Fraction of batches that use a shorter random length in [16, window], so short motions are in-distribution."""
     lr: float = 4e-4
@@ -59,7 +59,7 @@ class TrainConfig:
     """Validation / log period in steps."""
     checkpoint_minutes: float = 5.0
     """Write `out/prior.pt` at least this often."""
-    threads: int = 2
+    threads: int = 1
     """torch intra-op threads."""
     groups: tuple[str, ...] | None = None
     """Data groups to train on (e.g. ('cmu',)); None = all."""

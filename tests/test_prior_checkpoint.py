@@ -1,0 +1,69 @@
+"""The shipped prior: it loads, denoises a real held-out clip better than the same network untrained, and as an
+SDS regulariser it brings a corrupted held-out clip closer to the clean one. The clip is read from the shared
+mocap folder with the project's reader, so nothing from `runs/` is needed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from diffopt_core.mocap.resample import resample_linear
+from diffopt_core.mocap.retarget import load_clip
+from diffopt_core.prior import DiffusionPrior, SDSConfig, load_default_prior
+from diffopt_core.prior.denoiser import Denoiser
+from diffopt_core.prior.features import joints_to_features
+from diffopt_core.prior.regularise import CorruptionConfig, RegulariseConfig, corrupt, errors_mm, regularise
+from diffopt_core.prior.sds import DEFAULT_CHECKPOINT
+from diffopt_core.prior.train import validation_loss
+
+CLIP = "bandai/dataset-2/dataset-2_walk_active_003.bvh.gz"
+
+
+@pytest.fixture(scope="module")
+def prior() -> DiffusionPrior:
+    p = load_default_prior()
+    assert p is not None, f"the shipped checkpoint {DEFAULT_CHECKPOINT} is missing"
+    return p
+
+
+@pytest.fixture(scope="module")
+def clip(prior: DiffusionPrior, shared_data: Path) -> torch.Tensor:
+    assert CLIP in prior.model.held_out, "the test clip must be one the prior never saw"
+    c = load_clip(shared_data / "mocap" / CLIP)
+    return torch.from_numpy(resample_linear(c.joints, c.fps, 20.0).astype(np.float32))
+
+
+def test_shipped_checkpoint_is_small_and_documented(prior: DiffusionPrior) -> None:
+    assert DEFAULT_CHECKPOINT.stat().st_size < 30 * 2**20
+    meta = prior.model.meta
+    assert meta["steps"] > 0 and meta["final"] and meta["command"].startswith("diffopt prior train")
+    assert len(prior.model.held_out) == meta["held_out_clips"] > 10
+    assert (DEFAULT_CHECKPOINT.parent.parent / "MODEL_CARD.md").is_file()
+
+
+def test_trained_denoiser_beats_untrained_on_a_held_out_clip(prior: DiffusionPrior, clip: torch.Tensor) -> None:
+    m = prior.model
+    x = m.normalise(joints_to_features(clip))
+    W = int(m.meta["window"])
+    windows = torch.stack([x[s:s + W] for s in range(0, x.shape[0] - W + 1, W // 4)])
+    torch.manual_seed(0)
+    untrained = Denoiser(m.denoiser.config).eval()
+    ts = (100, 300, 600)
+    trained_loss = validation_loss(m.denoiser, m.diffusion, windows, ts)
+    untrained_loss = validation_loss(untrained, m.diffusion, windows, ts)
+    for t in ts:
+        assert trained_loss[t] < 0.5 * untrained_loss[t], (t, trained_loss, untrained_loss)
+
+
+def test_sds_brings_a_corrupted_held_out_clip_closer_to_the_clean_one(prior: DiffusionPrior,
+                                                                      clip: torch.Tensor) -> None:
+    clean = clip[:100]
+    g = torch.Generator().manual_seed(0)
+    bad = corrupt(clean, CorruptionConfig(joint_noise=0.03, jitter=0.02, drift=0.0), g)
+    fixed = regularise(bad, prior.with_config(SDSConfig(windows_per_step=1)), 20.0, RegulariseConfig(iters=30), g)
+    before, after = errors_mm(bad, clean), errors_mm(fixed, clean)
+    assert after["mpjpe_mm"] < 0.85 * before["mpjpe_mm"], (before, after)
+    assert after["accel_mm"] < 0.5 * before["accel_mm"], (before, after)
