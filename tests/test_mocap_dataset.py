@@ -84,3 +84,16 @@ def test_cli_build(root: Path, tmp_path: Path, capsys):
     assert "1 clips" in out.out and "skipped 1 short, 1 broken" in out.out and "broken.bvh" in out.err
     entry = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["entry-points"]["diffopt.commands"]
     assert entry["mocap"] == "diffopt_core.mocap.cli:register"
+
+
+def test_canonical_proportions_archive(root: Path, tmp_path: Path):
+    from diffopt_core.body.model import load_body
+
+    rest = load_body().rest_joints(None).detach().cpu().numpy()
+    build_dataset(root, tmp_path / "p.npz", groups=("cmu",), proportions="canonical")
+    d = np.load(tmp_path / "p.npz")
+    femur = np.linalg.norm(d["joints"][:, 4] - d["joints"][:, 1], axis=1)
+    assert str(d["proportions"]) == "canonical"
+    assert np.allclose(femur, np.linalg.norm(rest[4] - rest[1]), atol=1e-5)
+    with pytest.raises(ConfigError, match="proportions must be"):
+        build_dataset(root, tmp_path / "q.npz", proportions="smpl")

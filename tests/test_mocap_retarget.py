@@ -137,3 +137,32 @@ def test_resample_linear_is_exact_on_linear_motion():
     assert y.shape == (21, 22, 3)
     assert np.allclose(y[:, 0, 0], np.arange(21) / 20.0) and np.allclose(y[:, 5, 1], 2 * np.arange(21) / 20.0)
     assert resample_linear(x, 30.0, 120.0).shape[0] == 121
+
+
+def test_canonical_proportions_keep_directions_and_take_rest_lengths():
+    from diffopt_core.body.canonical import PARENTS
+    from diffopt_core.body.model import load_body
+    from diffopt_core.mocap.proportions import to_target_proportions
+
+    rest = load_body().rest_joints(None).detach().cpu().numpy().astype(np.float64)
+    src = load_clip(MOCAP / "cmu/asfamc/02/02_01.amc.gz").joints
+    out = to_target_proportions(src, rest)
+    for j in range(1, 22):
+        p = PARENTS[j]
+        L = np.linalg.norm(out[:, j] - out[:, p], axis=1)
+        assert np.allclose(L, np.linalg.norm(rest[j] - rest[p]), atol=1e-9)
+        u_src, u_out = src[:, j] - src[:, p], out[:, j] - out[:, p]
+        cos = np.sum(u_src * u_out, axis=1) / np.linalg.norm(u_src, axis=1) / L
+        assert cos.min() > 1 - 1e-9
+    leg = lambda x: np.median(np.linalg.norm(x[:, 4] - x[:, 1], axis=1) + np.linalg.norm(x[:, 7] - x[:, 4], axis=1))  # noqa: E731
+    path_length = lambda x: np.linalg.norm(np.diff(x[:, 0], axis=0), axis=1).sum()  # noqa: E731
+    ratio = path_length(out) / path_length(src)
+    assert ratio == pytest.approx(leg(out) / leg(src), rel=1e-6)
+
+
+def test_clip_without_frames_is_a_format_error(tmp_path: Path):
+    text = (MOCAP / "cmu/fixtures/bvh11/131_01.bvh").read_bytes().decode().splitlines()
+    k = next(i for i, ln in enumerate(text) if ln.startswith("Frames:"))
+    (tmp_path / "empty.bvh").write_text("\n".join(text[:k] + ["Frames: 0", "Frame Time: .0083333"]) + "\n")
+    with pytest.raises(FormatError, match="need at least 2 frames, found 0"):
+        load_clip(tmp_path / "empty.bvh")

@@ -17,7 +17,8 @@ def _build(args: argparse.Namespace) -> int:
     total = len(files) - len(find_duplicates(Path(args.data), files))
     bar = lambda it: tqdm(it, total=total, desc="mocap", unit="clip", file=sys.stderr)  # noqa: E731
     summary = build_dataset(Path(args.data), Path(args.out), groups=tuple(args.groups), fps=args.fps,
-                            min_seconds=args.min_seconds, workers=args.workers, progress=bar)
+                            min_seconds=args.min_seconds, workers=args.workers, progress=bar,
+                            proportions=args.proportions)
     for rel, err in summary.broken:
         print(f"broken: {rel}: {err}", file=sys.stderr)
     print(summary.line())
@@ -40,6 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--fps", type=float, default=20.0, help="output frame rate")
     b.add_argument("--min-seconds", type=float, default=2.0, help="skip clips shorter than this")
     b.add_argument("--workers", type=int, default=1, choices=(1, 2), help="parallel processes")
+    b.add_argument("--proportions", choices=("source", "canonical"), default="source",
+                   help="keep each rig's bone lengths, or give every clip the canonical body's (HumanML3D-style)")
     b.set_defaults(func=_build)
     st = sub.add_parser("stats", help="per-skeleton proportions and floor of a built archive (Markdown table)")
     st.add_argument("archive", nargs="?", default="runs/mocap20.npz", help="npz written by `mocap build`")

@@ -3,7 +3,8 @@
 Keys (all clips concatenated along the first axis of `joints`):
   joints (N, 22, 3) float32 metres, +Y up, floor y = 0, source yaw; clip_offsets (C+1,) int64;
   clip_names (C,) str, path relative to the root; clip_groups (C,) 'bandai' | 'cmu'; clip_licences (C,) str;
-  clip_skeletons (C,) str (joint_maps id); fps () float64.
+  clip_skeletons (C,) str (joint_maps id); fps () float64; proportions () str ('source' keeps each rig's bone
+  lengths, 'canonical' gives every clip the canonical body's, see proportions.py).
 Clips shorter than `min_seconds` at the output rate, and files that fail to parse, are skipped and reported.
 CMU duplicates are dropped with `cmu_trials.csv` (same subject and trial): the original ASF/AMC is kept over the
 fixtures' copy and over the iClone conversion (docs/mocap.md).
@@ -21,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.errors import ConfigError, DiffoptError
+from diffopt_core.mocap.proportions import to_target_proportions
 from diffopt_core.mocap.resample import resample_linear
-from diffopt_core.mocap.retarget import RetargetConfig, load_clip
+from diffopt_core.mocap.retarget import RetargetConfig, floor_height, load_clip
 
 LICENCES = {
     "bandai": "CC BY-NC 4.0 (Bandai Namco Research Inc., non-commercial use only)",
@@ -107,14 +109,18 @@ def find_duplicates(root: Path, files: list[Path]) -> dict[Path, Path]:
     return dropped
 
 
-def _process(args: tuple[str, str, float, RetargetConfig]) -> tuple[str, np.ndarray | None, str, str]:
-    path, expected_group, fps, cfg = args
+def _process(args: tuple) -> tuple[str, np.ndarray | None, str, str]:
+    path, expected_group, fps, cfg, rest = args
     try:
         clip = load_clip(path, cfg)
         if clip.licence_group != expected_group:
             raise DiffoptError(f"skeleton {clip.skeleton!r} belongs to {clip.licence_group!r}, "
                                f"found under {expected_group!r}")
-        joints = resample_linear(clip.joints, clip.fps, fps).astype(np.float32)
+        joints = clip.joints
+        if rest is not None:
+            joints = to_target_proportions(joints, rest)
+            joints[..., 1] -= floor_height(joints, cfg.floor_quantile)
+        joints = resample_linear(joints, clip.fps, fps).astype(np.float32)
         return path, joints, clip.skeleton, ""
     except DiffoptError as exc:
         return path, None, "", str(exc)
@@ -122,15 +128,23 @@ def _process(args: tuple[str, str, float, RetargetConfig]) -> tuple[str, np.ndar
 
 def build_dataset(root: Path, out: Path, groups: tuple[str, ...] = ("bandai", "cmu"), fps: float = 20.0,
                   min_seconds: float = 2.0, workers: int = 1, cfg: RetargetConfig = RetargetConfig(),
-                  progress: Callable[[Iterable], Iterable] | None = None) -> DatasetSummary:
+                  progress: Callable[[Iterable], Iterable] | None = None,
+                  proportions: str = "source") -> DatasetSummary:
     """Read every clip under root/<group>/, retarget, resample to `fps`, write one npz to `out`."""
     root, out = Path(root), Path(out)
     if not 1 <= workers <= 2:
         raise ConfigError(f"workers must be 1 or 2 (the machine has 2 shared cores), got {workers}")
+    if proportions not in ("source", "canonical"):
+        raise ConfigError(f"proportions must be 'source' or 'canonical', got {proportions!r}")
+    rest = None
+    if proportions == "canonical":
+        from diffopt_core.body.model import load_body
+
+        rest = load_body().rest_joints(None).detach().cpu().numpy().astype(np.float64)
     files = list_clips(root, groups)
     dup = find_duplicates(root, files)
     todo = [p for p in files if p not in dup]
-    jobs = [(str(p), p.relative_to(root).parts[0], fps, cfg) for p in todo]
+    jobs = [(str(p), p.relative_to(root).parts[0], fps, cfg, rest) for p in todo]
     if workers == 1:
         results: Iterable = map(_process, jobs)
     else:
@@ -164,7 +178,7 @@ def build_dataset(root: Path, out: Path, groups: tuple[str, ...] = ("bandai", "c
         np.savez(fh, joints=np.concatenate(kept).astype(np.float32), clip_offsets=offsets,
                  clip_names=np.array(names), clip_groups=np.array(grps),
                  clip_licences=np.array([LICENCES[g] for g in grps]), clip_skeletons=np.array(skels),
-                 fps=np.float64(fps))
+                 fps=np.float64(fps), proportions=np.array(proportions))
     os.replace(tmp, out)
     per_group = {g: (grps.count(g), int(sum(len(k) for k, gg in zip(kept, grps) if gg == g))) for g in set(grps)}
     return DatasetSummary(out=str(out), clips=len(kept), frames=int(offsets[-1]), fps=fps, per_group=per_group,

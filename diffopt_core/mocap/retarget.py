@@ -129,6 +129,8 @@ def leading_discontinuity(joints: np.ndarray, fps: float, cfg: RetargetConfig) -
 
 def _finish(path: str, smap: SkeletonMap, world: np.ndarray, names: tuple[str, ...], fps: float,
             cfg: RetargetConfig) -> RetargetedClip:
+    if world.shape[0] < 2:
+        raise FormatError(f"need at least 2 frames, found {world.shape[0]}", path)
     joints = map_to_canonical(world, names, smap)
     if not np.isfinite(joints).all():
         raise FormatError("forward kinematics produced non-finite positions", path)
