@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_export_common import REPO, node_path, real_motion
+from test_export_common import REPO, SHARED_DATA, node_path, real_motion
 
 from diffopt_core.body.canonical import JOINT_NAMES, PARENTS
 from diffopt_core.errors import ConfigError, FormatError
@@ -78,6 +78,28 @@ def test_khronos_validator_reports_no_errors_or_warnings(exported: tuple[Path, d
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, json.dumps(issues["messages"], indent=1)
     info = report["info"]
     assert info["animationCount"] == 1 and info["hasSkins"] and info["maxInfluences"] == 4
+
+
+@pytest.mark.slow
+def test_khronos_validator_on_a_real_fit(tmp_path: Path) -> None:
+    """A short real fit (the benchmark's scenario of a real walk, few iterations) exports a clean GLB."""
+    import torch
+
+    from diffopt_core.eval.clips import load_mocap_clip
+    from diffopt_core.eval.scenario import make_scenario
+    from diffopt_core.eval.scenario_config import scenario_preset
+    from diffopt_core.fit.config import fit_preset
+    from diffopt_core.fit.optimize import fit
+
+    torch.set_num_threads(1)
+    clip = load_mocap_clip(SHARED_DATA / "mocap" / "bandai" / "dataset-2" / "dataset-2_walk_exhausted_003.bvh.gz")
+    scenario = make_scenario(clip, scenario_preset("emdb-like"), 0, 0, 30)
+    motion = fit(scenario.bundle, fit_preset("fast", iters={"warmup": 10, "guidance": 0, "finetune": 10})).motion
+    export_glb(motion, tmp_path / "fit.glb")
+    issues = khronos_validate(tmp_path / "fit.glb")["issues"]
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, json.dumps(issues["messages"], indent=1)
+    gltf, _ = read_glb((tmp_path / "fit.glb").read_bytes())
+    assert gltf["asset"]["extras"]["frames"] == 30 and gltf["asset"]["extras"]["body_model"] == motion.body_model
 
 
 def test_validator_catches_a_broken_file(tmp_path: Path) -> None:

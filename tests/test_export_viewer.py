@@ -34,7 +34,7 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run
                   "--disable-component-update", "--disable-sync", "--use-angle=swiftshader",
                   "--enable-unsafe-swiftshader"]
 
-_SHOT_JS = """
+_SHOT_JS = r"""
 const { chromium } = require(require('path').join(process.argv[1], 'node_modules', 'playwright-core'));
 const [, , url, out, exe, flags] = process.argv;
 (async () => {
@@ -45,6 +45,10 @@ const [, , url, out, exe, flags] = process.argv;
   page.on('pageerror', (e) => errors.push(String(e)));
   page.on('requestfailed', (r) => errors.push('request failed: ' + r.url()));
   await page.goto(url);
+  await page.waitForFunction(() => document.getElementById('status').textContent === 'running', null, { timeout: 20000 });
+  const running = await page.evaluate(() => ({ progress: document.getElementById('progress').value,
+    stage: document.getElementById('stage').textContent, message: document.getElementById('message').textContent,
+    keyInUrl: window.location.href.includes('key=') }));
   await page.waitForFunction(() => window.diffoptViewer && (window.diffoptViewer.ready || window.diffoptViewer.error),
                              null, { timeout: 60000 });
   const state1 = await page.evaluate(() => ({ ...window.diffoptViewer }));
@@ -61,12 +65,21 @@ const [, , url, out, exe, flags] = process.argv;
   await page.waitForTimeout(300);
   await page.locator('#viewport canvas').screenshot({ path: out + '/c.png' });
   const status = await page.textContent('#status');
-  await page.goto(url.replace(/\\/v1\\/jobs\\/[^/]+\\/view/, '/v1/view'));
-  await page.waitForSelector('#jobs tbody tr', { timeout: 20000 });
-  const rows = await page.locator('#jobs tbody tr').count();
-  const link = await page.getAttribute('#jobs tbody tr a', 'href');
+  // The jobs page in a fresh tab (no stored key): the form asks for it, refuses a wrong one, lists with the right one.
+  const list = await browser.newPage();
+  list.on('pageerror', (e) => errors.push(String(e)));
+  await list.goto(url.replace(/\/v1\/jobs\/[^#]+/, '/v1/view').replace(/#.*/, ''));
+  await list.waitForSelector('#key-form:not([hidden])', { timeout: 20000 });
+  await list.fill('#key-input', 'wrong-key');
+  await list.click('#key-form button');
+  await list.waitForFunction(() => document.getElementById('key-error').textContent.includes('not accepted'));
+  await list.fill('#key-input', url.split('#key=')[1]);
+  await list.click('#key-form button');
+  await list.waitForSelector('#jobs tbody tr', { timeout: 20000 });
+  const rows = await list.locator('#jobs tbody tr').count();
+  const link = await list.getAttribute('#jobs tbody tr a', 'href');
   await browser.close();
-  console.log(JSON.stringify({ errors, state1, paused, stillPaused, positions, status, rows, link }));
+  console.log(JSON.stringify({ errors, running, state1, paused, stillPaused, positions, status, rows, link }));
 })().catch((e) => { console.error(String(e)); process.exit(3); });
 """
 
@@ -80,8 +93,10 @@ def _job_body(status: str = "succeeded") -> dict:
 
 
 def _service(glb: bytes) -> FastAPI:
+    """The service's job endpoints as the page sees them; the job reports `running` on its first poll."""
     app = FastAPI()
     app.include_router(router)
+    polls = {"n": 0}
 
     def check(key: str | None) -> None:
         if key != KEY:
@@ -97,6 +112,9 @@ def _service(glb: bytes) -> FastAPI:
         check(x_api_key)
         if job_id != JOB:
             raise HTTPException(status_code=404, detail="no such job")
+        polls["n"] += 1
+        if polls["n"] == 1:
+            return {**_job_body("running"), "stage": "fit:warmup", "progress": 42.0}
         return _job_body()
 
     @app.get("/v1/jobs/{job_id}/artifacts")
@@ -170,6 +188,8 @@ def test_headless_chromium_shows_the_animated_figure(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert result["errors"] == [], result["errors"]
+    assert result["running"] == {"progress": 42, "stage": "fit:warmup", "message": "running: 42 %",
+                                 "keyInUrl": False}
     assert result["state1"]["ready"] and result["state1"]["frames"] == 150
     assert abs(result["state1"]["duration"] - 149 / 30) < 1e-3
     assert result["status"] == "succeeded"
