@@ -61,6 +61,9 @@ const [, , url, out, exe, flags] = process.argv;
   await page.waitForTimeout(500);
   const stillPaused = await page.evaluate(() => window.diffoptViewer.time);
   const positions = await page.evaluate(() => window.diffoptViewer.positions(['pelvis', 'head', 'left_wrist', 'right_foot', 'camera']));
+  await page.$eval('#scrub', (el) => { el.value = '2.5'; el.dispatchEvent(new Event('input')); });
+  await page.waitForTimeout(200);
+  const scrubbed = await page.evaluate(() => window.diffoptViewer.time);
   await page.check('#view-camera');
   await page.waitForTimeout(300);
   await page.locator('#viewport canvas').screenshot({ path: out + '/c.png' });
@@ -79,7 +82,7 @@ const [, , url, out, exe, flags] = process.argv;
   const rows = await list.locator('#jobs tbody tr').count();
   const link = await list.getAttribute('#jobs tbody tr a', 'href');
   await browser.close();
-  console.log(JSON.stringify({ errors, running, state1, paused, stillPaused, positions, status, rows, link }));
+  console.log(JSON.stringify({ errors, running, state1, paused, stillPaused, scrubbed, positions, status, rows, link }));
 })().catch((e) => { console.error(String(e)); process.exit(3); });
 """
 
@@ -194,6 +197,7 @@ def test_headless_chromium_shows_the_animated_figure(tmp_path: Path) -> None:
     assert abs(result["state1"]["duration"] - 149 / 30) < 1e-3
     assert result["status"] == "succeeded"
     assert result["paused"] == result["stillPaused"], "pause stops the animation"
+    assert abs(result["scrubbed"] - 2.5) < 1e-6, "the slider sets the time"
     # three.js reads the file as the exporter meant it: its joints match the motion at the paused time.
     m = real_motion()
     f = result["paused"] * m.fps
