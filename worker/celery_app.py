@@ -36,7 +36,29 @@ def _preload(**_: object) -> None:
     crash) starts its first job at once."""
     import diffopt_core.fit  # noqa: F401
     import diffopt_core.pipeline  # noqa: F401
-    import diffopt_core.prior  # noqa: F401
+    from diffopt_core.body.model import load_body
+    from diffopt_core.prior import load_default_prior
+
+    with _single_thread():  # no torch thread pool may exist in a process that forks
+        load_body()
+        load_default_prior()
+
+
+def _single_thread():  # noqa: ANN202
+    import contextlib
+
+    import torch
+
+    @contextlib.contextmanager
+    def scope():  # noqa: ANN202
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
+    return scope()
 
 
 @signals.worker_process_init.connect

@@ -73,16 +73,16 @@ def claim(session: Session, job_id: str, settings: Settings) -> Claim | None:
         end_job(session, job, "failed", "worker_lost", lost_message(job.attempts, settings.max_attempts))
         session.commit()
         return None
-    now = utcnow()
+    now, attempt = utcnow(), job.attempts + 1
     won = session.execute(
         update(Job).where(Job.id == job_id, Job.status == job.status, Job.attempts == job.attempts)
-        .values(status="running", attempts=job.attempts + 1, started_at=now, heartbeat_at=now, worker_host=HOST,
+        .values(status="running", attempts=attempt, started_at=now, heartbeat_at=now, worker_host=HOST,
                 worker_pid=os.getpid(), stage="starting", progress=0.0, error_code=None, error_message=None)
     ).rowcount
     session.commit()
     if not won:
         return None
-    return Claim(job_id, job.attempts + 1, job.input_key or "", dict(job.options))
+    return Claim(job_id, attempt, job.input_key or "", dict(job.options))
 
 
 def _mine(job_id: str):  # noqa: ANN202
