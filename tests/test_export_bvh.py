@@ -66,5 +66,9 @@ def test_bad_input_and_config() -> None:
     nan[3, 1] = np.nan
     with pytest.raises(FormatError, match="root_trans holds NaN"):
         to_bvh_text(type("M", (), {**vars(m), "root_trans": nan}))
+    scaled = m.local_rotmats.copy()
+    scaled[2, 5] *= 1.1
+    with pytest.raises(FormatError, match="local_rotmats: 1 matrices are not rotations"):
+        to_bvh_text(type("M", (), {**vars(m), "local_rotmats": scaled}))
     with pytest.raises(FormatError, match="rest_joints must have shape"):
         to_bvh_text(type("M", (), {**vars(m), "rest_joints": m.rest_joints[:21]}))

@@ -223,6 +223,10 @@ def test_options_and_bad_input(tmp_path: Path) -> None:
     broken = SkinnedMesh(mesh.vertices, mesh.faces, mesh.skin_joints[:10], mesh.skin_weights)
     with pytest.raises(FormatError, match="skin joints and weights"):
         to_glb_bytes(m, broken)
+    mirrored = m.cam_R.copy()
+    mirrored[7] = mirrored[7] * np.array([-1.0, 1.0, 1.0])[:, None]
+    with pytest.raises(FormatError, match="cam_R: 1 matrices are not rotations"):
+        to_glb_bytes(type("M", (), {**vars(m), "cam_R": mirrored}), mesh)
     other = type("M", (), {**vars(m), "rest_joints": m.rest_joints * 1.1})
     with pytest.raises(FormatError, match="limit 2 cm"):
         body_mesh_for(other)

@@ -112,7 +112,17 @@ def checked_motion_arrays(motion: Any, min_frames: int = 1) -> tuple[np.ndarray,
     for name, arr in (("rest_joints", rest), ("local_rotmats", local_R), ("root_trans", trans)):
         if not np.isfinite(arr).all():
             raise FormatError(f"{name} holds NaN or Inf values")
+    check_rotations("local_rotmats", local_R)
     return rest, local_R, trans, fps
+
+
+def check_rotations(name: str, R: np.ndarray, tol: float = 1e-3) -> None:
+    """FormatError unless every (3, 3) matrix in R is a rotation: |R^T R - I| <= tol and det > 0."""
+    gap = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
+    bad = np.flatnonzero((gap > tol) | (np.linalg.det(R) <= 0).reshape(gap.shape))
+    if bad.size:
+        raise FormatError(f"{name}: {bad.size} matrices are not rotations (|R^T R - I| > {tol} or det <= 0), "
+                          f"first at flat index {int(bad[0])}")
 
 
 def _zxy_degrees(R: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
 from diffopt_core.errors import ConfigError, FormatError
 from diffopt_core.geometry.rotations import rotmat_to_quat
-from diffopt_core.io.bvh_writer import checked_motion_arrays
+from diffopt_core.io.bvh_writer import check_rotations, checked_motion_arrays
 
 _FLOAT, _UINT, _USHORT, _UBYTE = 5126, 5125, 5123, 5121
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -188,6 +188,9 @@ def _camera(motion: Any, T: int, config: GlbConfig) -> tuple[dict, list[tuple[st
                           f"{cam_R.shape}, {cam_t.shape}, {K.shape}")
     if not (width > 0 and height > 0 and np.isfinite(K).all() and (K[:, :2] > 0).all()):
         raise FormatError("camera image_size and focal lengths must be positive and finite")
+    if not (np.isfinite(cam_R).all() and np.isfinite(cam_t).all()):
+        raise FormatError("cam_R / cam_t hold NaN or Inf values")
+    check_rotations("cam_R", cam_R)
     R_world_from_cv = cam_R.transpose(0, 2, 1)
     centre = -np.einsum("tij,tj->ti", R_world_from_cv, cam_t)
     quats = _continuous_quats(R_world_from_cv @ _CV_TO_GLTF_CAMERA)
