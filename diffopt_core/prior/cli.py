@@ -14,7 +14,7 @@ import torch
 
 from diffopt_core.prior.checkpoint import load_checkpoint
 from diffopt_core.prior.denoiser import DenoiserConfig
-from diffopt_core.prior.regularise import RegulariseConfig
+from diffopt_core.prior.regularise import CorruptionConfig, RegulariseConfig
 from diffopt_core.prior.sds import DEFAULT_CHECKPOINT, SDSConfig
 
 
@@ -83,8 +83,9 @@ def _eval(args: argparse.Namespace) -> int:
         sds = SDSConfig(t_min=args.t_min, t_max=args.t_max, window=args.sds_window, windows_per_step=args.windows,
                         weighting=args.weighting)
         reg = replace(RegulariseConfig(), iters=args.iters, sds_weight=args.sds_weight)
+        corruption = CorruptionConfig(joint_noise=args.joint_noise, jitter=args.jitter, drift=args.drift)
         report["regulariser"] = ev.regulariser_report(model, clips, args.reg_clips, args.reg_frames, sds, reg,
-                                                      args.multi_steps)
+                                                      args.multi_steps, corruption)
     report["wall_s"] = round(time.monotonic() - t0, 1)
     text = json.dumps(report, indent=1, default=str)
     if args.out:
@@ -158,6 +159,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--t-max", type=int, default=SDSConfig.t_max)
     e.add_argument("--windows", type=_positive(int), default=SDSConfig.windows_per_step)
     e.add_argument("--multi-steps", type=_positive(int), default=4)
+    e.add_argument("--joint-noise", type=float, default=CorruptionConfig.joint_noise, help="m")
+    e.add_argument("--jitter", type=float, default=CorruptionConfig.jitter, help="m")
+    e.add_argument("--drift", type=float, default=CorruptionConfig.drift, help="m per frame")
     e.add_argument("--threads", type=_positive(int), default=2)
     e.set_defaults(func=_eval)
 

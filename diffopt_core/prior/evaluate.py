@@ -72,9 +72,9 @@ def sample_report(model: PriorModel, clips: list[np.ndarray], num: int, frames: 
 
 
 def regulariser_report(model: PriorModel, clips: list[np.ndarray], num: int, frames: int, sds: SDSConfig,
-                       reg: RegulariseConfig, multi_steps: int) -> dict[str, Any]:
+                       reg: RegulariseConfig, multi_steps: int,
+                       corruption: CorruptionConfig = CorruptionConfig()) -> dict[str, Any]:
     real = windows_of(clips, frames, num, seed=1)
-    corruption = CorruptionConfig()
     one = experiment(real, DiffusionPrior(model, sds), 20.0, corruption, reg)
     multi = experiment(real, DiffusionPrior(model, replace(sds, ddim_steps=multi_steps)), 20.0, corruption, reg)
     return {"corruption": corruption.__dict__, "regularise": reg.__dict__, "sds": sds.__dict__,
