@@ -128,8 +128,12 @@ def fit_config_for(method: str, cfg: BenchConfig, seed: int):
 
 
 def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior | None,
-                  log: Callable[[str], None] = lambda s: None) -> BenchResult:
-    """Run every method on every clip segment and seed; a method that fails is recorded, not fatal."""
+                  log: Callable[[str], None] = lambda s: None,
+                  on_record: Callable[[BenchResult], None] | None = None) -> BenchResult:
+    """Run every method on every clip segment and seed; a method that fails is recorded, not fatal.
+
+    `on_record` is called with the partial result after every run (e.g. to save progress).
+    """
     cfg.check()
     scn_cfg = scenario_preset(cfg.preset)
     body = load_body()
@@ -156,6 +160,8 @@ def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior |
                     rec.error = f"{type(exc).__name__}: {exc}"
                 rec.seconds = time.perf_counter() - t0
                 result.records.append(rec)
+                if on_record is not None:
+                    on_record(result)
                 g = rec.metrics["glamr"]["g_mpjpe"] if rec.metrics else float("nan")
                 log(f"{scn.name} seed={seed} {method}: G-MPJPE {g:.1f} mm, {rec.seconds:.1f} s"
                     + (f" FAILED {rec.error}" if rec.error else ""))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -43,6 +44,19 @@ def check_clips(names: list[str], held: list[str] | None, allow_seen: bool) -> l
     return [f"clip seen by the prior in training: {n}" for n in seen]
 
 
+def machine() -> str:
+    """CPU model and count, for the JSON and the docs."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} CPU(s)"
+
+
 def _bench(args: argparse.Namespace) -> int:
     from diffopt_core.prior import load_default_prior
 
@@ -58,20 +72,24 @@ def _bench(args: argparse.Namespace) -> int:
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     t0 = time.perf_counter()
-    result = run_benchmark(clips, cfg, prior, log=lambda s: print(s, file=sys.stderr, flush=True))
+    meta = {"command": "diffopt " + " ".join(sys.argv[1:]), "software_version": __version__,
+            "machine": f"{machine()}, {args.threads} torch thread(s)",
+            "prior": getattr(prior, "name", None), "warnings": warnings}
+
+    def save(partial) -> None:
+        if args.json:
+            write_json(partial, {**meta, "wall_s": time.perf_counter() - t0, "complete": False}, args.json)
+
+    result = run_benchmark(clips, cfg, prior, log=lambda s: print(s, file=sys.stderr, flush=True), on_record=save)
     wall = time.perf_counter() - t0
-    print(f"\n## {args.protocol}, preset {args.preset}, seeds {' '.join(map(str, args.seeds))}: "
-          "MPJPE / G-MPJPE (mm)\n")
+    print(f"\n## {args.protocol}, preset {args.preset}, seeds {' '.join(map(str, args.seeds))}, prior "
+          f"{getattr(prior, 'name', None) or 'none'}: MPJPE / G-MPJPE (mm)\n")
     print(per_clip_table(result))
     print("\n## means over clips\n")
     print(summary_table(result))
     print(f"\nwall time {wall:.0f} s", flush=True)
     if args.json:
-        meta = {"command": "diffopt bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else
-                " ".join(sys.argv), "wall_s": wall, "machine": f"{platform.machine()} {platform.processor()} "
-                f"{torch.get_num_threads()} thread(s)", "software_version": __version__,
-                "prior": getattr(prior, "name", None), "warnings": warnings}
-        write_json(result, meta, args.json)
+        write_json(result, {**meta, "wall_s": wall, "complete": True}, args.json)
     return 0
 
 

@@ -71,11 +71,11 @@ class KeypointNoiseConfig:
 class PoseNoiseConfig:
     """What a per-frame mesh regressor (HMR2.0-like) does to the articulation and camera-frame root orientation."""
 
-    joint_sigma_deg: float = 4.3
+    joint_sigma_deg: float = 4.0
     """Per-frame white angular noise on each local joint rotation, per axis."""
-    joint_bias_deg: float = 4.3
+    joint_bias_deg: float = 4.0
     """Per-clip constant angular bias of each joint, per axis."""
-    joint_slow_deg: float = 4.3
+    joint_slow_deg: float = 4.0
     """Temporally correlated (slow) angular noise on each joint, per axis."""
     slow_time_s: float = 0.5
     """Correlation time of the slow noise (Gaussian smoothing sigma)."""

@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict
 from pathlib import Path
 
-from diffopt_core.eval.bench import BenchResult
+from diffopt_core.eval.bench import BenchConfig, BenchResult, RunRecord
 
 SUMMARY_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("MPJPE", "local", "mpjpe"), ("PA-MPJPE", "local", "pa_mpjpe"), ("MPVPE", "local", "mpvpe"),
@@ -31,11 +31,19 @@ def _get(table: dict, clip: str, method: str, fam: str, key: str) -> float:
     return table.get(clip, {}).get(method, {}).get(fam, {}).get(key, float("nan"))
 
 
+def short_label(clip: str) -> str:
+    """A table header for a clip: its file name without the mocap extensions."""
+    name = clip.rsplit("/", 1)[-1]
+    for ext in (".gz", ".bvh", ".amc"):
+        name = name.removesuffix(ext)
+    return name.removeprefix("dataset-2_").removeprefix("dataset-1_")
+
+
 def per_clip_table(result: BenchResult) -> str:
     """Rows = methods, columns = clips and the mean, cells 'MPJPE / G-MPJPE' (mm), like the paper's Table 2."""
     t = result.table()
     clips = [c for c in t if c != "mean"]
-    head = "| method | " + " | ".join(clips) + " | mean |"
+    head = "| method | " + " | ".join(short_label(c) for c in clips) + " | mean |"
     lines = [head, "|" + "---|" * (len(clips) + 2)]
     for m in result.config.methods:
         cells = [f"{_fmt(_get(t, c, m, 'local', 'mpjpe'))} / {_fmt(_get(t, c, m, 'glamr', 'g_mpjpe'))}"
@@ -86,3 +94,21 @@ def result_json(result: BenchResult, meta: dict) -> dict:
 def write_json(result: BenchResult, meta: dict, path: str | Path) -> None:
     """Write `result_json` to `path` (sorted keys, strict JSON)."""
     Path(path).write_text(json.dumps(result_json(result, meta), indent=1, sort_keys=True, allow_nan=False))
+
+
+def _nan(x: object) -> object:
+    if x is None:
+        return float("nan")
+    if isinstance(x, dict):
+        return {k: _nan(v) for k, v in x.items()}
+    return x
+
+
+def load_result(path: str | Path) -> tuple[BenchResult, dict]:
+    """Rebuild a BenchResult (and the meta) from a JSON file written by `write_json`, e.g. to print its tables."""
+    doc = json.loads(Path(path).read_text())
+    c = doc["_meta"]["config"]
+    cfg = BenchConfig(**{**c, "seeds": tuple(c["seeds"]), "methods": tuple(c["methods"]),
+                         "iters": tuple(c["iters"]) if c.get("iters") else None})
+    records = [RunRecord(**{**r, "metrics": _nan(r["metrics"]) if r["metrics"] else None}) for r in doc["_runs"]]
+    return BenchResult(config=cfg, records=records), doc["_meta"]
