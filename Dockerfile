@@ -1,0 +1,19 @@
+# One image for the API, the workers and the one-shot migration (see docker-compose.yml).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
+    OMP_NUM_THREADS=2 DIFFOPT_DATA_DIR=/data
+RUN apt-get update && apt-get install -y --no-install-recommends libglib2.0-0 && rm -rf /var/lib/apt/lists/* \
+    && useradd --create-home --uid 10001 diffopt && mkdir -p /data && chown diffopt /data
+WORKDIR /srv/diffopt
+COPY pyproject.toml README.md ./
+COPY diffopt_core ./diffopt_core
+COPY app ./app
+COPY worker ./worker
+COPY migrations ./migrations
+COPY alembic.ini ./
+# Editable, so alembic.ini and migrations/ (not part of the wheel) stay beside the code that finds them.
+RUN pip install -e .
+USER diffopt
+EXPOSE 8000
+CMD ["uvicorn", "app.main:create_app", "--factory", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,0 +1,96 @@
+"""The worker's job-state rules on a migrated SQLite database: claiming, lost-worker detection, the attempt cap,
+the reaper, and removal of inputs when jobs end."""
+
+from __future__ import annotations
+
+import datetime as dt
+from pathlib import Path
+
+from kombu import Connection
+
+from app.auth import create_key
+from app.db.models import ApiKey, Job, utcnow
+from app.db.session import session_scope
+from app.storage import LocalUploadStore
+from conftest import service_settings
+from worker import jobstate
+from worker.reaper import reap_once
+
+
+def add_job(url: str, **values: object) -> str:
+    with session_scope(url) as s:
+        owner = s.query(ApiKey).first() or create_key(s, "lab-a")[0]
+        job = Job(owner_id=owner.id, options={"preset": "fast"}, input_kind="bundle", input_name="b.npz",
+                  input_size=1, input_sha256="0" * 64, input_info={}, **values)
+        s.add(job)
+        s.flush()
+        return job.id
+
+
+def status(url: str, job_id: str) -> Job:
+    with session_scope(url) as s:
+        return s.get(Job, job_id)
+
+
+def test_claim_counts_attempts_and_refuses_ended_or_canceled_jobs(tmp_path: Path, sqlite_url: str) -> None:
+    settings = service_settings(tmp_path, sqlite_url, max_attempts=2)
+    queued = add_job(sqlite_url)
+    with session_scope(sqlite_url) as s:
+        c = jobstate.claim(s, queued, settings)
+        assert c is not None and c.attempt == 1
+        assert jobstate.claim(s, queued, settings) is None  # running here, pid alive: not claimable twice
+    done = add_job(sqlite_url, status="succeeded")
+    canceled = add_job(sqlite_url, cancel_requested=True)
+    with session_scope(sqlite_url) as s:
+        assert jobstate.claim(s, done, settings) is None
+        assert jobstate.claim(s, canceled, settings) is None
+    assert status(sqlite_url, canceled).status == "canceled"
+    dead = add_job(sqlite_url, status="running", attempts=1, worker_host=jobstate.HOST, worker_pid=2**22 + 7)
+    with session_scope(sqlite_url) as s:
+        assert jobstate.claim(s, dead, settings).attempt == 2  # its worker died: a redelivery may take it
+    used_up = add_job(sqlite_url, status="running", attempts=2, worker_host=jobstate.HOST, worker_pid=2**22 + 7)
+    with session_scope(sqlite_url) as s:
+        assert jobstate.claim(s, used_up, settings) is None
+    job = status(sqlite_url, used_up)
+    assert job.status == "failed" and job.error_code == "worker_lost" and "died 2 times" in job.error_message
+
+
+def test_reaper_requeues_lost_jobs_fails_used_up_ones_and_leaves_live_ones(tmp_path: Path, sqlite_url: str) -> None:
+    settings = service_settings(tmp_path, sqlite_url, max_attempts=3, heartbeat_timeout_s=30)
+    old = utcnow() - dt.timedelta(minutes=5)
+    dead_pid = add_job(sqlite_url, status="running", attempts=1, worker_host=jobstate.HOST, worker_pid=2**22 + 7,
+                       heartbeat_at=utcnow())
+    silent = add_job(sqlite_url, status="running", attempts=2, worker_host="other-node", worker_pid=1,
+                     heartbeat_at=old)
+    used_up = add_job(sqlite_url, status="running", attempts=3, worker_host="other-node", worker_pid=1,
+                      heartbeat_at=old)
+    alive = add_job(sqlite_url, status="running", attempts=1, worker_host="other-node", worker_pid=1,
+                    heartbeat_at=utcnow())
+    counts = reap_once(settings)
+    assert counts["requeued"] == 2 and counts["failed"] == 1
+    assert status(sqlite_url, dead_pid).status == status(sqlite_url, silent).status == "queued"
+    assert status(sqlite_url, used_up).status == "failed" and status(sqlite_url, alive).status == "running"
+    with Connection(settings.resolved_broker_url) as conn:  # the re-queued jobs were sent again, by task name
+        queue = conn.SimpleQueue(settings.task_queue)
+        messages = [queue.get(timeout=5) for _ in range(2)]
+        queue.close()
+    assert {m.headers["task"] for m in messages} == {"diffopt.run_job"}
+    assert sorted(m.payload[0][0] for m in messages) == sorted([dead_pid, silent])
+
+
+def test_inputs_of_ended_jobs_are_removed_after_the_retention(tmp_path: Path, sqlite_url: str) -> None:
+    settings = service_settings(tmp_path, sqlite_url, upload_retention_s=3600)
+    store = LocalUploadStore(settings.resolved_upload_dir)
+    ids = []
+    for finished in (utcnow() - dt.timedelta(hours=2), utcnow()):
+        staged = store.staging_dir / "x.part"
+        staged.write_bytes(b"123")
+        job_id = add_job(sqlite_url, status="succeeded", finished_at=finished)
+        key = f"{job_id}.npz"
+        store.put(staged, key)
+        with session_scope(sqlite_url) as s:
+            s.get(Job, job_id).input_key = key
+        ids.append(job_id)
+    assert reap_once(settings)["inputs_removed"] == 1
+    assert not store.exists(f"{ids[0]}.npz") and store.exists(f"{ids[1]}.npz")
+    assert status(sqlite_url, ids[0]).input_key is None
