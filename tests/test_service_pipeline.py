@@ -1,0 +1,53 @@
+"""diffopt_core.pipeline without the fit: input-kind detection, trimming, option checks, atomic artifact writes."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import bundle_bytes
+from diffopt_core.errors import ConfigError
+from diffopt_core.io.bundle import load_bundle
+from diffopt_core.pipeline import PipelineOptions, _atomic, _check_options, detect_input_kind, trim_bundle
+
+
+def test_kind_is_told_by_content_not_name(tmp_path: Path, shared_data: Path) -> None:
+    (tmp_path / "bundle.mp4").write_bytes(bundle_bytes())
+    assert detect_input_kind(tmp_path / "bundle.mp4") == "bundle"
+    assert detect_input_kind(shared_data / "videos" / "walker_crowd_handheld.avi") == "video"
+
+
+def test_trim_keeps_frames_in_the_window_and_every_per_frame_array(tmp_path: Path) -> None:
+    (tmp_path / "b.npz").write_bytes(bundle_bytes(frames=30, fps=10.0))
+    b = load_bundle(tmp_path / "b.npz")
+    t = trim_bundle(b, 0.5, 2.0)  # frames 5..19
+    assert t.num_frames == 15 and t.cam_R.shape[0] == t.cam_t.shape[0] == t.cam_intrinsics.shape[0] == 15
+    np.testing.assert_array_equal(t.keypoints, b.keypoints[5:20])
+    np.testing.assert_array_equal(t.init_local_rotmats, b.init_local_rotmats[5:20])
+    assert trim_bundle(b, None, None) is b
+    with pytest.raises(ConfigError, match="keeps 1 of 30 frames"):
+        trim_bundle(b, 2.9, None)
+
+
+def test_options_are_checked() -> None:
+    with pytest.raises(ConfigError, match="unknown export"):
+        _check_options(PipelineOptions(exports=("npz", "fbx")))
+    with pytest.raises(ConfigError, match="body model"):
+        _check_options(PipelineOptions(body_model="smpl"))
+    _check_options(PipelineOptions())
+
+
+def test_artifacts_appear_only_when_complete(tmp_path: Path) -> None:
+    def failing(p: Path) -> None:
+        p.write_bytes(b"partial")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        _atomic(tmp_path, "motion.glb", failing)
+    assert list(tmp_path.iterdir()) == []
+    art = _atomic(tmp_path, "report.json", lambda p: p.write_text("{}"))
+    assert art.media_type == "application/json" and art.path.read_text() == "{}"
+    assert [p.name for p in tmp_path.iterdir()] == ["report.json"]
