@@ -87,20 +87,22 @@ def test_static_camera_is_identity(scene: np.ndarray) -> None:
         noisy = np.clip(base.astype(np.int16) + rng.integers(-3, 4, base.shape), 0, 255).astype(np.uint8)
         vo.step(noisy, None)
     track = vo.finish()
-    assert track.static
+    assert track.static and track.motion == "static"
     assert track.max_rotation_deg < 0.05
     assert np.allclose(track.R_cam_from_world, np.eye(3)) and not track.t_cam_from_world.any()
 
 
-def test_small_rotation_is_not_static(scene: np.ndarray) -> None:
+@pytest.mark.parametrize(("total_deg", "motion"), [(1.5, "near-static"), (3.0, "moving")])
+def test_small_rotation_is_not_static(scene: np.ndarray, total_deg: float, motion: str) -> None:
     K = _K()
-    truth = Rotation.from_euler("y", np.linspace(0, 2.0, 12)[:, None], degrees=True).as_matrix()
+    truth = Rotation.from_euler("y", np.linspace(0, total_deg, 12)[:, None], degrees=True).as_matrix()
     vo = VisualOdometry(K, 1.0)
     for R in truth:
         vo.step(_render(scene, R, K), None)
     track = vo.finish()
-    assert not track.static
-    assert track.max_rotation_deg == pytest.approx(2.0, abs=0.05)
+    assert not track.static and track.motion == motion
+    assert track.max_rotation_deg == pytest.approx(total_deg, abs=0.05)
+    assert _angle_deg(track.R_cam_from_world, truth).max() < 0.05  # the estimate is kept
 
 
 def test_downscaled_frames_use_scaled_intrinsics(scene: np.ndarray) -> None:

@@ -49,7 +49,7 @@ def test_static_clip_is_static() -> None:
 def test_panning_clip_moves() -> None:
     r = _track("runner_pan.mp4", 1.2)
     assert r.summary()["person_share"] > 0.95
-    assert not r.camera.static
+    assert not r.camera.static and r.camera.motion == "moving"
     assert r.camera.max_rotation_deg > 1.0
     # Keypoints in full-resolution pixels of the 1920x1088 frame, on the runner (image middle band).
     kp = r.bundle.keypoints
@@ -59,7 +59,7 @@ def test_panning_clip_moves() -> None:
 
 def test_following_clip_moves() -> None:
     r = _track("walker_follow.mp4", 1.0)
-    assert not r.camera.static
+    assert not r.camera.static and r.camera.motion == "moving"
     assert r.camera.translating.mean() > 0.5  # a forward dolly: parallax, not a rotation
     assert np.linalg.norm(r.bundle.cam_t[-1]) > 0.0
 

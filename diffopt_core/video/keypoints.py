@@ -3,8 +3,10 @@
 MediaPipe gives 33 landmarks per frame: image landmarks normalised to [0, 1] (converted here to full-resolution
 pixels, x right, y down) with a visibility in [0, 1], and metric "world" landmarks in metres with the origin at
 the hip centre and axes aligned with the camera (x right, y down, z away from the camera, as OpenCV's camera
-frame). One person is tracked: MediaPipe follows the person it detected; a detection whose box does not overlap
-the last accepted box (within `identity_gap_s`) is taken for somebody else and rejected. Frames without an
+frame). One person is tracked: MediaPipe's tracker follows the person it detected; a person whose box does not overlap
+the last accepted box (within `identity_gap_s`) is taken for somebody else, and one mostly outside the image
+(low mean visibility) is not accepted; then a single-image search runs on a crop around the followed person, or
+on the central part of the frame when nobody is followed yet (so the most central person is preferred). Frames without an
 accepted person have zero confidence and NaN landmarks.
 """
 
@@ -44,6 +46,12 @@ class PoseConfig:
     """A new box overlapping the last accepted one less than this is taken for another person."""
     identity_gap_s: float = 0.5
     """After this long without an accepted person, any person is accepted again."""
+    min_mean_visibility: float = 0.5
+    """A person whose COCO-17 landmarks have a lower mean visibility (mostly outside the image) is not accepted."""
+    central_fraction: float = 0.6
+    """Width of the central crop searched when no person is being followed, as a fraction of the frame width."""
+    crop_margin: float = 0.5
+    """The followed person's box grows by this fraction on each side to give the re-detection crop."""
 
 
 @dataclass
@@ -99,19 +107,25 @@ class PoseEstimator:
     def __init__(self, config: PoseConfig, image_size: tuple[int, int], fps: float) -> None:
         if config.model_complexity not in (0, 1):
             raise VideoError(f"model_complexity {config.model_complexity} is not shipped offline; use 0 or 1")
-        mp = _import_mediapipe()
-        self._pose = mp.solutions.pose.Pose(
-            static_image_mode=False, model_complexity=config.model_complexity,
-            smooth_landmarks=config.smooth_landmarks, enable_segmentation=False,
-            min_detection_confidence=config.min_detection_confidence,
-            min_tracking_confidence=config.min_tracking_confidence)
+        self._mp = _import_mediapipe()
         self.config, self.image_size, self.fps = config, image_size, fps
+        self._pose = self._make(static=False)
+        self._search = None
         self._last_box: np.ndarray | None = None
         self._last_frame = -(10**9)
         self._frame = -1
 
+    def _make(self, static: bool):
+        c = self.config
+        return self._mp.solutions.pose.Pose(
+            static_image_mode=static, model_complexity=c.model_complexity, smooth_landmarks=c.smooth_landmarks,
+            enable_segmentation=False, min_detection_confidence=c.min_detection_confidence,
+            min_tracking_confidence=c.min_tracking_confidence)
+
     def close(self) -> None:
         self._pose.close()
+        if self._search is not None:
+            self._search.close()
 
     def __enter__(self) -> PoseEstimator:
         return self
@@ -119,29 +133,62 @@ class PoseEstimator:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def process(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """One downscaled BGR frame -> (33, 3) image landmarks in full-res pixels, (33, 3) world, accepted."""
+    def _run(self, solution, image_bgr: np.ndarray, crop: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray] | None:
         import cv2  # noqa: PLC0415
 
-        self._frame += 1
-        empty = np.full((NUM_LANDMARKS, 3), np.nan)
-        empty_img = empty.copy()
-        empty_img[:, 2] = 0.0
-        result = self._pose.process(cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB))
+        x0, y0, x1, y1 = crop
+        result = solution.process(cv2.cvtColor(image_bgr[y0:y1, x0:x1], cv2.COLOR_BGR2RGB))
         if result.pose_landmarks is None or result.pose_world_landmarks is None:
-            return empty_img, empty, False
-        W, H = self.image_size
-        img = np.array([(p.x * W, p.y * H, p.visibility) for p in result.pose_landmarks.landmark], dtype=np.float64)
+            return None
+        s = self.image_size[0] / image_bgr.shape[1]  # downscaled -> full-resolution pixels
+        img = np.array([((x0 + p.x * (x1 - x0)) * s, (y0 + p.y * (y1 - y0)) * s, p.visibility)
+                        for p in result.pose_landmarks.landmark], dtype=np.float64)
         img[:, 2] = np.clip(img[:, 2], 0.0, 1.0)
         world = np.array([(p.x, p.y, p.z) for p in result.pose_world_landmarks.landmark], dtype=np.float64)
-        box = landmark_bbox(img)
+        return img, world
+
+    def _accept(self, found: tuple[np.ndarray, np.ndarray] | None, recent: bool) -> np.ndarray | None:
+        if found is None or found[0][COCO17_FROM_MP, 2].mean() < self.config.min_mean_visibility:
+            return None
+        box = landmark_bbox(found[0])
         if box is None:
-            return empty_img, empty, False
-        recent = (self._frame - self._last_frame) / self.fps <= self.config.identity_gap_s
+            return None
         if recent and self._last_box is not None and box_iou(box, self._last_box) < self.config.identity_iou:
+            return None
+        return box
+
+    def _search_crop(self, image_bgr: np.ndarray, recent: bool) -> tuple[int, int, int, int]:
+        h, w = image_bgr.shape[:2]
+        if recent and self._last_box is not None:
+            b = self._last_box * (w / self.image_size[0])
+            mx, my = self.config.crop_margin * (b[2] - b[0]), self.config.crop_margin * (b[3] - b[1])
+            return (int(max(0, b[0] - mx)), int(max(0, b[1] - my)), int(min(w, b[2] + mx)), int(min(h, b[3] + my)))
+        half = 0.5 * self.config.central_fraction * w
+        return int(w / 2 - half), 0, int(w / 2 + half), h
+
+    def process(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One downscaled BGR frame -> (33, 3) image landmarks in full-res pixels, (33, 3) world, accepted.
+
+        The tracker runs on the whole frame; when its person is not acceptable (another person, mostly outside
+        the image, or none), a single-image search runs on a crop around the followed person or, when nobody is
+        followed, on the central part of the frame."""
+        self._frame += 1
+        h, w = image_bgr.shape[:2]
+        recent = (self._frame - self._last_frame) / self.fps <= self.config.identity_gap_s
+        found = self._run(self._pose, image_bgr, (0, 0, w, h))
+        box = self._accept(found, recent)
+        if box is None:
+            if self._search is None:
+                self._search = self._make(static=True)
+            found = self._run(self._search, image_bgr, self._search_crop(image_bgr, recent))
+            box = self._accept(found, recent)
+        if box is None:
+            empty = np.full((NUM_LANDMARKS, 3), np.nan)
+            empty_img = empty.copy()
+            empty_img[:, 2] = 0.0
             return empty_img, empty, False
         self._last_box, self._last_frame = box, self._frame
-        return img, world, True
+        return found[0], found[1], True
 
 
 def mediapipe_to_coco17(image_landmarks: np.ndarray) -> np.ndarray:

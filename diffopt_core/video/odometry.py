@@ -7,7 +7,7 @@ Method: Shi-Tomasi corners outside the person's box, tracked frame to frame with
 forward-backward check. Each frame's pose is estimated against the current keyframe from the tracks that survive
 since it (so per-frame noise does not accumulate; it does at keyframe changes): a rotation-only model (the
 homography H = K R K^-1 of a purely rotating camera, fitted as a RANSAC Kabsch alignment of bearing vectors) and,
-when the residual parallax after that rotation exceeds `parallax_px`, an essential matrix (RANSAC) with
+when the residual parallax after that rotation exceeds `parallax_px`, an essential matrix (USAC RANSAC) with
 `cv2.recoverPose`. A new keyframe is taken when too few tracks survive.
 """
 
@@ -53,6 +53,8 @@ class OdometryConfig:
     """The camera is called static when it never turns further than this from the first frame..."""
     static_parallax_px: float = 0.75
     """...and the 90th percentile of per-frame residual parallax stays below this."""
+    near_static_rotation_deg: float = 2.0
+    """A camera that is not static but turns less than this and (almost) never translates is 'near-static'."""
     seed: int = 0
     """RANSAC sampling seed (results are deterministic)."""
 
@@ -78,6 +80,8 @@ class CameraTrack:
     translating: np.ndarray
     """(T,) bool: the essential-matrix model was used for this frame."""
     num_keyframes: int
+    motion: str = "moving"
+    """'static' (identity used), 'near-static' (small reframing, estimate kept) or 'moving'."""
 
 
 def kabsch_rotations(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -130,7 +134,7 @@ def relative_pose(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, config: Odometr
     parallax = float(np.median(resid))
     if parallax <= config.parallax_px or len(p0) < 15:
         return R, np.zeros(3), parallax, False
-    E, emask = cv2.findEssentialMat(p0, p1, K, method=cv2.RANSAC, prob=0.999, threshold=config.ransac_px)
+    E, emask = cv2.findEssentialMat(p0, p1, K, method=cv2.USAC_DEFAULT, prob=0.999, threshold=config.ransac_px)
     if E is None or E.shape != (3, 3) or emask is None or emask.sum() < max(12, 0.5 * len(p0)):
         return R, np.zeros(3), parallax, False
     _, R_e, t_e, pmask = cv2.recoverPose(E, p0, p1, K, mask=emask.copy())
@@ -244,7 +248,13 @@ class VisualOdometry:
         max_rot = float(angle.max()) if len(angle) else 0.0
         parallax = np.asarray(self.parallax)
         static = max_rot < self.config.static_rotation_deg and float(np.percentile(parallax, 90)) < self.config.static_parallax_px
+        translating = np.asarray(self.translating)
         if static:
             R, t = np.tile(np.eye(3), (len(R), 1, 1)), np.zeros_like(t)
+            motion = "static"
+        elif max_rot < self.config.near_static_rotation_deg and translating.mean() < 0.1:
+            motion = "near-static"
+        else:
+            motion = "moving"
         return CameraTrack(R, t, bool(static), max_rot, np.asarray(self.flow), parallax,
-                           np.asarray(self.tracks), np.asarray(self.translating), self.keyframes)
+                           np.asarray(self.tracks), translating, self.keyframes, motion)
