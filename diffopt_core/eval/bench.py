@@ -22,7 +22,7 @@ from diffopt_core.eval.ground_truth import MocapClip
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.eval.score import nan_metrics, score_motion, truth_vertices
-from diffopt_core.fit import fit, fit_preset, initial_motion
+from diffopt_core.fit import FitConfig, fit, fit_preset, initial_motion
 from diffopt_core.prior.interface import MotionPrior
 
 METHODS: dict[str, dict[str, object] | None] = {
@@ -118,8 +118,8 @@ def _mean_metrics(records: list[RunRecord], with_vertices: bool) -> dict[str, di
     return _mean_dicts([r.metrics if r.metrics is not None else nan_metrics(with_vertices) for r in records])
 
 
-def fit_config_for(method: str, cfg: BenchConfig, seed: int):
-    """The FitConfig of `method` (None for init)."""
+def fit_config_for(method: str, cfg: BenchConfig, seed: int) -> FitConfig:
+    """The FitConfig of `method` (for `init` it only sets the recorded config of the baseline motion)."""
     overrides = METHODS[method]
     base: dict[str, object] = {"seed": int(seed), "threads": cfg.threads}
     if cfg.iters is not None:
