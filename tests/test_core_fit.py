@@ -1,0 +1,157 @@
+"""The three-stage fit on synthetic bundles made from a real mocap clip (CMU 02_01, a walk) projected through a
+known, moving camera. Iteration counts are small so the suite stays fast; the thresholds still fail a broken
+optimiser (a fit that ignores the 2D keypoints does not beat its own initialisation)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from diffopt_core.errors import CancelledError
+from diffopt_core.eval.clips import load_mocap_clip
+from diffopt_core.eval.metrics import mpjpe
+from diffopt_core.eval.protocols import g_mpjpe
+from diffopt_core.eval.scenario import make_scenario
+from diffopt_core.eval.scenario_config import KeypointNoiseConfig, SlamConfig, scenario_preset
+from diffopt_core.fit import fit, fit_preset, initial_motion
+from diffopt_core.io.bundle import save_bundle
+from diffopt_core.io.motion import load_motion
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+WALK = SHARED / "mocap" / "cmu" / "asfamc" / "02" / "02_01.amc.gz"
+ITERS = {"warmup": 60, "guidance": 40, "finetune": 60}
+
+
+def quick(**overrides):
+    return fit_preset("fast", iters=overrides.pop("iters", ITERS), use_prior=overrides.pop("use_prior", False),
+                      **overrides)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return load_mocap_clip(WALK)
+
+
+@pytest.fixture(scope="module")
+def clean_scene(clip):
+    """Clean 2D keypoints and an exact (but scaled) camera; regressor-like noise on the initial poses."""
+    cfg = scenario_preset("emdb-like")
+    cfg = replace(cfg, keypoints=KeypointNoiseConfig(sigma_px_per_1000=1.0, outlier_rate=0.0, swap_rate=0.0,
+                                                     occlusion_rate=0.0, frame_dropout_rate=0.0),
+                  slam=SlamConfig(drift_fraction=0.0, rot_drift_deg_per_s=0.0))
+    return make_scenario(clip, cfg, seed=0, start=0, num_frames=60)
+
+
+@pytest.fixture(scope="module")
+def noisy_scene(clip):
+    """The emdb-like preset: noisy poses and keypoints, a SLAM camera with unknown scale and drift."""
+    return make_scenario(clip, scenario_preset("emdb-like"), seed=1, start=0, num_frames=60)
+
+
+def test_clean_bundle_fit_recovers_the_motion(clean_scene):
+    gt = clean_scene.truth.joints_world
+    init = initial_motion(clean_scene.bundle).joints_world
+    result = fit(clean_scene.bundle, quick())
+    pred = result.motion.joints_world
+    assert mpjpe(pred, gt) < 0.7 * mpjpe(init, gt)
+    assert g_mpjpe(pred, gt) < g_mpjpe(init, gt)
+    assert result.report["reprojection_px"] < 15.0
+
+
+def test_noisy_bundle_fit_improves_reprojection_and_global_error(noisy_scene):
+    b = noisy_scene.bundle
+    gt = noisy_scene.truth.joints_world
+    m0 = initial_motion(b)
+    result = fit(b, quick())
+    m = result.motion
+    assert result.report["reprojection_px"] < 0.8 * _reprojection(m0, b)
+    assert g_mpjpe(m.joints_world, gt) < g_mpjpe(m0.joints_world, gt)
+
+
+def _reprojection(m, bundle) -> float:
+    from diffopt_core.fit.optimize import reprojection_error_px
+
+    return reprojection_error_px(m, bundle)
+
+
+def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
+    it = {"warmup": 5, "guidance": 3, "finetune": 3}
+    a = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
+    b = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
+    # Equal up to the order of float32 reductions across threads (0.01 mm).
+    np.testing.assert_allclose(a.joints_world, b.joints_world, atol=1e-5)
+    c = fit(noisy_scene.bundle, quick(iters=it, seed=4)).motion
+    assert np.abs(a.joints_world - c.joints_world).max() > 1e-3
+
+
+def test_progress_reports_every_stage_and_cancel_stops(noisy_scene):
+    seen = []
+    fit(noisy_scene.bundle, quick(iters={"warmup": 12, "guidance": 12, "finetune": 12}), on_progress=seen.append)
+    assert [s for s in dict.fromkeys(p.stage for p in seen)] == ["warmup", "guidance", "finetune"]
+    fractions = [p.fraction for p in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    calls = iter(range(1000))
+    with pytest.raises(CancelledError, match="cancelled during guidance"):
+        fit(noisy_scene.bundle, quick(iters={"warmup": 5, "guidance": 5, "finetune": 5}),
+            should_cancel=lambda: next(calls) >= 7)
+
+
+def test_prior_off_is_said_never_pretended(noisy_scene):
+    result = fit(noisy_scene.bundle, quick(iters={"warmup": 2, "guidance": 2, "finetune": 2}))
+    assert result.report["prior"] == {"used": False, "name": None}
+    assert any("motion prior OFF" in w for w in result.report["warnings"])
+    assert result.motion.prior_used is False
+
+
+@pytest.mark.parametrize("ablation", [
+    {"motion_representation": "tensors"}, {"single_stage": True}, {"skip_warmup": True}, {"skip_finetune": True},
+])
+def test_every_ablation_runs(noisy_scene, ablation):
+    result = fit(noisy_scene.bundle, quick(iters={"warmup": 3, "guidance": 3, "finetune": 3}, **ablation))
+    assert np.isfinite(result.motion.joints_world).all()
+    assert result.report["stages"]
+
+
+def test_output_world_is_gravity_aligned_with_origin_on_the_floor(noisy_scene):
+    m = fit(noisy_scene.bundle, quick()).motion
+    from diffopt_core.body.canonical import JOINT_INDEX as J
+
+    torso = m.joints_world[:, J["spine3"]] - m.joints_world[:, J["pelvis"]]
+    up = torso.mean(0) / np.linalg.norm(torso.mean(0))
+    assert up[1] > 0.97  # within ~14 degrees of +Y
+    np.testing.assert_allclose(m.root_trans[0, [0, 2]], 0.0, atol=1e-9)
+    pelvis_height = m.root_trans[:, 1].mean()
+    assert 0.7 < pelvis_height < 1.2
+
+
+def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
+    bundle_path = tmp_path / "walk.npz"
+    save_bundle(noisy_scene.bundle, bundle_path)
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"preset": "fast", "iters": {"warmup": 4, "guidance": 2, "finetune": 2}}))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "diffopt_core.cli", "fit", str(bundle_path), "--out", str(out),
+                           "--config", str(cfg), "--no-prior", "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "fitted 60 frames" in proc.stdout and "prior OFF" in proc.stdout
+    m = load_motion(out / "motion.npz")
+    assert m.num_frames == 60 and m.local_rotmats.shape == (60, 22, 3, 3)
+    report = json.loads((out / "report.json").read_text())
+    assert [s["stage"] for s in report["stages"]] == ["warmup", "guidance", "finetune"]
+
+
+def test_cli_rejects_a_bad_bundle_with_one_line(tmp_path):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, fps=np.float64(-1))
+    proc = subprocess.run([sys.executable, "-m", "diffopt_core.cli", "fit", str(bad), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.npz" in lines[0] and "missing key 'keypoints'" in lines[0]
+    assert not (tmp_path / "o" / "motion.npz").exists()
