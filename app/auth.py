@@ -51,6 +51,7 @@ def require_key(request: Request, session: Session = Depends(get_session)) -> Ap
     if not key:
         raise Unauthorized(f"send your API key in the {KEY_HEADER} header", headers={"WWW-Authenticate": "ApiKey"})
     row = lookup_key(session, key)
+    session.close()  # the row stays usable (detached); the connection goes back to the pool now
     if row is None:
         raise Unauthorized("the API key is not valid (unknown or revoked)", headers={"WWW-Authenticate": "ApiKey"})
     return row

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
+from typing import TypeVar
 
 from fastapi import Request
 from sqlalchemy.orm import Session
@@ -10,9 +12,28 @@ from sqlalchemy.orm import Session
 from app.db.session import get_sessionmaker
 from app.settings import Settings
 
+T = TypeVar("T")
+
 
 def get_app_settings(request: Request) -> Settings:
     return request.app.state.settings
+
+
+def releases_connection(endpoint: Callable[..., T]) -> Callable[..., T]:
+    """Close the endpoint's session (returning its connection) in the endpoint's own thread.
+
+    FastAPI runs a sync generator dependency's teardown in a later threadpool hop; a connection held until then
+    by hundreds of waiting requests exhausts the pool (seen at 200 concurrent polls).
+    """
+
+    @functools.wraps(endpoint)
+    def wrapper(*args: object, **kwargs: object) -> T:
+        try:
+            return endpoint(*args, **kwargs)
+        finally:
+            kwargs["session"].close()
+
+    return wrapper
 
 
 def get_session(request: Request) -> Iterator[Session]:

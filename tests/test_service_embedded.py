@@ -4,6 +4,7 @@ runs survives a restart of the service and is then run, polled and downloaded.""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import signal
@@ -85,6 +86,13 @@ def poll(url: str, headers: dict, job_id: str, log: Path, timeout: float = 180) 
     raise AssertionError(f"job {job_id} still {job['status']}:\n{log.read_text()[-4000:]}")
 
 
+async def concurrent_polls(url: str, headers: dict, job_id: str, n: int) -> list[int]:
+    limits = httpx.Limits(max_connections=n, max_keepalive_connections=0)
+    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as c:
+        rs = await asyncio.gather(*(c.get(f"/v1/jobs/{job_id}", headers=headers) for _ in range(n)))
+    return [r.status_code for r in rs]
+
+
 def test_keys_cli_then_serve_survives_a_restart_with_a_queued_job(tmp_path: Path) -> None:
     data = tmp_path / "diffopt-data"
     env = env_for(data)
@@ -125,6 +133,8 @@ def test_keys_cli_then_serve_survives_a_restart_with_a_queued_job(tmp_path: Path
         assert r.status_code == 202
         assert poll(served.url, h, r.json()["id"], log)["status"] == "succeeded"
         assert "diffopt_jobs{status=\"succeeded\"} 2.0" in httpx.get(served.url + "/metrics").text
+        codes = asyncio.run(concurrent_polls(served.url, h, job_id, 150))  # > threadpool (40) and pool (64)
+        assert codes == [200] * 150
     finally:
         served.stop()
 

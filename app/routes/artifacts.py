@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app.auth import require_key
 from app.db.models import ApiKey, Artifact, ArtifactBlob
-from app.deps import get_session
+from app.deps import get_session, releases_connection
 from app.jobs import artifact_read, get_owned
 from app.problems import NotFound, RangeNotSatisfiable, Unprocessable
 from app.routes.jobs import _problems
@@ -59,6 +59,7 @@ def parse_range(header: str, size: int) -> tuple[int, int] | None:
 
 
 @router.get("", response_model=ArtifactList, summary="Artifacts of a job", responses=_problems(401, 404))
+@releases_connection
 def list_artifacts(job_id: str, owner: Owner, session: DB) -> ArtifactList:
     job = get_owned(session, owner, job_id)
     return ArtifactList(items=[artifact_read(job.id, a) for a in job.artifacts])
@@ -70,6 +71,7 @@ def list_artifacts(job_id: str, owner: Owner, session: DB) -> ArtifactList:
                206: {"description": "the requested byte range"}, 304: {"description": "not modified"},
                **_problems(401, 404, 416, 422)},
 )
+@releases_connection
 def download_artifact(job_id: str, name: str, request: Request, owner: Owner, session: DB) -> Response:
     job = get_owned(session, owner, job_id)
     check_name(name)

@@ -14,10 +14,11 @@ from sqlalchemy.orm import Session
 from app import admission, metrics
 from app.auth import require_key
 from app.celery_config import send_job
-from app.db.models import JOB_STATUSES, ApiKey, Job, utcnow
-from app.deps import get_session
+from app.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
+from app.deps import get_session, releases_connection
 from app.jobs import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
 from app.problems import Conflict, NotReady, Problem, Unprocessable
+from app.settings import Settings
 from app.schemas import EXPORTS, PRESETS, JobList, JobOptions, JobRead, ProblemRead
 from app.storage import UploadStore
 from app.uploads import ReceivedUpload, receive_upload
@@ -73,11 +74,11 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
     idem_key = request.headers.get("idempotency-key")
     record = None
     if idem_key is not None:
-        record = await run_in_threadpool(admission.claim_idempotency, session, owner, idem_key, settings)
+        record = await run_in_threadpool(_claim, session, owner, idem_key, settings)
     upload = None
     try:
         if record is None:
-            active = await run_in_threadpool(active_count, session, owner)
+            active = await run_in_threadpool(_active_count, session, owner)
             admission.check_quota(session, owner, settings, active)
         upload = await receive_upload(request, store.staging_dir, settings.max_upload_bytes)
         digest = admission.request_hash(upload.sha256, upload.fields)
@@ -118,6 +119,20 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
     return JSONResponse(body, status_code=202, headers={"Location": job_url(job_id)})
 
 
+def _claim(session: Session, owner: ApiKey, key: str, settings: Settings) -> IdempotencyRecord | None:
+    try:
+        return admission.claim_idempotency(session, owner, key, settings)
+    finally:
+        session.close()
+
+
+def _active_count(session: Session, owner: ApiKey) -> int:
+    try:
+        return active_count(session, owner)
+    finally:
+        session.close()  # no connection may be held while the upload streams in
+
+
 def _insert(session: Session, owner: ApiKey, options: JobOptions, kind: str, upload: ReceivedUpload, key: str,
             info: dict, job_id: str, idem_key: str | None, digest: str) -> dict:
     job = admission.new_job(owner, options, kind, upload.filename, upload.size, upload.sha256, key, info, job_id)
@@ -141,6 +156,7 @@ def _fail_unsent(session: Session, store: UploadStore, job_id: str, key: str, wh
 
 
 @router.get("", response_model=JobList, summary="List your jobs, newest first", responses=_problems(401, 422))
+@releases_connection
 def get_jobs(owner: Owner, session: DB,
              status: Annotated[list[str] | None, Query(description="filter: one or more statuses")] = None,
              limit: Annotated[int, Query(ge=1, le=100)] = 20,
@@ -156,12 +172,14 @@ def get_jobs(owner: Owner, session: DB,
 
 @router.get("/{job_id}", response_model=JobRead, summary="Status and progress of one job",
             responses=_problems(401, 404))
+@releases_connection
 def get_job(job_id: str, owner: Owner, session: DB) -> JobRead:
     return to_read(session, get_owned(session, owner, job_id))
 
 
 @router.post("/{job_id}/cancel", response_model=JobRead, status_code=202, summary="Cancel a job (idempotent)",
              responses=_problems(401, 404))
+@releases_connection
 def cancel_job(job_id: str, request: Request, owner: Owner, session: DB) -> JobRead:
     job = get_owned(session, owner, job_id)
     if request_cancel(session, job) and job.input_key and request.app.state.settings.upload_retention_s <= 0:
