@@ -52,7 +52,11 @@ class FitConfig:
     lr_field: float = 1e-3
     """Adam learning rate of the motion field (NeMo's value)."""
     lr_camera: float = 1e-3
-    """Adam learning rate of the camera refinement parameters."""
+    """Adam learning rate of the per-frame camera biases b_R, b_t."""
+    lr_camera_scale: float = 1e-2
+    """Adam learning rate of the per-sequence log scales of translation and focal length."""
+    anchor_frame: Literal["camera", "world"] = "world"
+    """Frame of the root orientation/translation anchors of L_warmup: the camera's (as estimated) or the world's."""
     gm_sigma_px: float = 100.0
     """Geman-McClure scale, in pixels of the normalised person box."""
     person_box_px: float = 1000.0

@@ -65,6 +65,8 @@ class _Problem:
     x_init: Tensor
     keypoints: Tensor
     kp_scale: Tensor
+    theta_cam: Tensor
+    x_cam: Tensor
     shape: Tensor | None
     image_size: tuple[int, int]
 
@@ -74,7 +76,14 @@ class _Problem:
         return s, joints, G
 
     def warmup(self, s: MotionSample) -> dict[str, Tensor]:
-        return warmup_terms(s.pose_6d, s.orient_6d, s.root_trans, self.theta_init, self.x_init)
+        """L_warmup. With anchor_frame="camera" the root terms compare camera-frame quantities (what the
+        regressor and the frustum heuristic actually estimate), so a refined camera carries the anchor with it."""
+        if self.cfg.anchor_frame == "world":
+            return warmup_terms(s.pose_6d, s.orient_6d, s.root_trans, self.theta_init, self.x_init)
+        R, t = self.camera.rotation(), self.camera.translation()
+        orient_cam = rotmat_to_rot6d(R @ s.local_rotmats[:, 0])
+        trans_cam = (R @ s.root_trans[..., None])[..., 0] + t
+        return warmup_terms(s.pose_6d, orient_cam, trans_cam, self.theta_cam, self.x_cam)
 
     def loss_2d(self, joints: Tensor, G: Tensor) -> Tensor:
         kp3d = self.body.coco_keypoints(joints, G, self.shape)
@@ -104,9 +113,16 @@ def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None) -> _P
         cfg=cfg, body=body, start=start, motion=motion, camera=camera, prior=prior, fps=bundle.fps,
         generator=torch.Generator().manual_seed(cfg.seed), rest=start.rest_joints.float(),
         theta_init=start.theta_init.float(), x_init=start.x_init.float(), keypoints=kp,
-        kp_scale=keypoint_scale(kp, cfg.person_box_px),
+        kp_scale=keypoint_scale(kp, cfg.person_box_px), **_camera_frame_targets(start),
         shape=start.shape.float() if bundle.body_shape is not None else None, image_size=bundle.image_size,
     )
+
+
+def _camera_frame_targets(start: FitStart) -> dict[str, Tensor]:
+    R, t = start.cam_R.float(), start.cam_t.float()
+    theta = start.theta_init.float().clone()
+    theta[:, 0] = R @ theta[:, 0]
+    return {"theta_cam": theta, "x_cam": (R @ start.x_init.float()[..., None])[..., 0] + t}
 
 
 class _Runner:
@@ -184,9 +200,10 @@ def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior
                "kp2d": W.keypoints_2d, "cam_reg": W.camera_reg, "smooth": W.smooth_trans}
     it = cfg.iters
     human_opt = torch.optim.Adam(p.motion.parameters(), lr=cfg.lr_field)
-    camera_opt = torch.optim.Adam(p.camera.parameters(), lr=cfg.lr_camera)
-    all_opt = torch.optim.Adam([{"params": p.motion.parameters(), "lr": cfg.lr_field},
-                                {"params": p.camera.parameters(), "lr": cfg.lr_camera}])
+    camera_groups = [{"params": [p.camera.b_R, p.camera.b_t], "lr": cfg.lr_camera},
+                     {"params": [p.camera.log_s_t, p.camera.log_s_f], "lr": cfg.lr_camera_scale}]
+    camera_opt = torch.optim.Adam(camera_groups)
+    all_opt = torch.optim.Adam([{"params": p.motion.parameters(), "lr": cfg.lr_field}, *camera_groups])
     warm, guide, tune = (0 if cfg.skip_warmup else it.warmup), it.guidance, (0 if cfg.skip_finetune else it.finetune)
     if cfg.single_stage:
         total = it.warmup + it.guidance + it.finetune
