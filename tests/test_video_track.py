@@ -115,3 +115,10 @@ def test_cli_track_bad_video(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     junk.write_bytes(b"\x00" * 1000)
     assert main(["track", str(junk), "--out", str(tmp_path / "b.npz")]) == 2
     assert "not a readable video" in capsys.readouterr().err
+
+
+def test_unshipped_model_is_refused() -> None:
+    from diffopt_core.video.keypoints import PoseConfig, PoseEstimator
+
+    with pytest.raises(VideoError, match="only the full model"):
+        PoseEstimator(PoseConfig(model_complexity=0), (640, 360), 30.0)

@@ -25,7 +25,8 @@ def _add_video_options(p: argparse.ArgumentParser) -> None:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the `track` and `run` subcommands."""
     t = subparsers.add_parser("track", help="video -> track bundle (keypoints, initial pose, camera)",
-                              description=__doc__.splitlines()[0])
+                              description="Track one person in a video (keypoints, initial pose, camera): "
+                                          "writes the bundle, a contact sheet <out>.preview.png, and a summary.")
     t.add_argument("video", type=Path)
     t.add_argument("--out", type=Path, required=True, help="bundle path (.npz)")
     _add_video_options(t)
@@ -39,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--no-preview", action="store_true", help="do not write the contact sheet")
     t.set_defaults(func=_track)
 
-    r = subparsers.add_parser("run", help="video or bundle -> motion.npz, GLB, BVH, report (track + fit + export)")
+    r = subparsers.add_parser("run", help="video or bundle -> motion.npz, GLB, BVH, report (track + fit + export)",
+                              description="Track (for a video), fit and export: the pipeline the service's worker runs.")
     r.add_argument("input", type=Path, help="a video or a track bundle (.npz)")
     r.add_argument("--out", type=Path, required=True, help="output directory")
     _add_video_options(r)
@@ -86,7 +88,7 @@ def _track(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from diffopt_core.pipeline import EXPORTS, PipelineOptions, run_pipeline  # noqa: PLC0415
+    from diffopt_core.pipeline import EXPORTS, PipelineOptions, PipelineProgress, run_pipeline  # noqa: PLC0415
 
     exports = EXPORTS if args.exports is None else tuple(e.strip() for e in args.exports.split(",") if e.strip())
     options = PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
@@ -94,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
 
     last = {"stage": "", "fraction": -1.0}
 
-    def progress(p) -> None:
+    def progress(p: PipelineProgress) -> None:
         if p.stage != last["stage"] or p.fraction - last["fraction"] >= 0.02:
             last.update(stage=p.stage, fraction=p.fraction)
             print(f"[{p.fraction * 100:5.1f}%] {p.stage} {p.step}/{p.total}", file=sys.stderr, flush=True)

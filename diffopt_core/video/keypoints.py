@@ -35,7 +35,8 @@ class PoseConfig:
     """MediaPipe Pose settings and the single-person identity gate."""
 
     model_complexity: int = 1
-    """0 = lite, 1 = full (both ship in mediapipe 0.10.14); 2 = heavy is not shipped and needs a download."""
+    """1 = full, the only landmark model the mediapipe 0.10.14 wheel ships (lite = 0 and heavy = 2 are downloaded
+    at first use, which cannot work offline)."""
     min_detection_confidence: float = 0.5
     """Person detector threshold."""
     min_tracking_confidence: float = 0.5
@@ -105,8 +106,9 @@ class PoseEstimator:
     """Stateful per-frame MediaPipe Pose with the identity gate; call `process` on consecutive frames."""
 
     def __init__(self, config: PoseConfig, image_size: tuple[int, int], fps: float) -> None:
-        if config.model_complexity not in (0, 1):
-            raise VideoError(f"model_complexity {config.model_complexity} is not shipped offline; use 0 or 1")
+        if config.model_complexity != 1:
+            raise VideoError(f"model_complexity {config.model_complexity} needs a model download; the wheel ships "
+                             "only the full model (model_complexity=1)")
         self._mp = _import_mediapipe()
         self.config, self.image_size, self.fps = config, image_size, fps
         self._pose = self._make(static=False)

@@ -105,7 +105,8 @@ def _intrinsics(config: TrackConfig, image_size: tuple[int, int]) -> np.ndarray:
 
 
 def _run_frames(path: str | Path, info: VideoInfo, config: TrackConfig, K: np.ndarray, fps: float,
-                on_progress: Callable[[int, int], None] | None):
+                on_progress: Callable[[int, int], None] | None
+                ) -> tuple[LandmarkTrack, CameraTrack, list[tuple[int, np.ndarray, float]], dict[str, float]]:
     total = expected_frames(info, config.decode)
     keep = set(np.linspace(0, max(total - 1, 0), config.preview_frames).round().astype(int).tolist())
     images, worlds, present, frames_kept = [], [], [], []
