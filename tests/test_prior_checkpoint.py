@@ -65,5 +65,17 @@ def test_sds_brings_a_corrupted_held_out_clip_closer_to_the_clean_one(prior: Dif
     bad = corrupt(clean, CorruptionConfig(joint_noise=0.03, jitter=0.02, drift=0.0), g)
     fixed = regularise(bad, prior.with_config(SDSConfig(windows_per_step=1)), 20.0, RegulariseConfig(iters=30), g)
     before, after = errors_mm(bad, clean), errors_mm(fixed, clean)
-    assert after["mpjpe_mm"] < 0.85 * before["mpjpe_mm"], (before, after)
+    assert after["mpjpe_mm"] < 0.75 * before["mpjpe_mm"], (before, after)
     assert after["accel_mm"] < 0.5 * before["accel_mm"], (before, after)
+
+
+def test_sample_command_writes_motions_longer_than_the_window(tmp_path: Path) -> None:
+    from diffopt_core.prior.cli import main
+    out = tmp_path / "s.npz"
+    assert main(["sample", "--frames", "80", "--num", "2", "--ddim-steps", "4", "--out", str(out),
+                 "--threads", "1"]) == 0
+    z = np.load(out)
+    assert z["joints"].shape == (2, 80, 22, 3) and float(z["fps"]) == 20.0
+    assert np.isfinite(z["joints"]).all()
+    pelvis = z["joints"][:, :, 0, 1]
+    assert 0.3 < float(np.median(pelvis)) < 1.5  # the pelvis stays at a human height

@@ -27,9 +27,9 @@ WEIGHTINGS = ("constant", "sigma")
 class SDSConfig:
     """How the SDS loss samples windows, timesteps and its x0 target."""
 
-    t_min: int = 50
-    """Smallest diffusion step drawn (0..999)."""
-    t_max: int = 400
+    t_min: int = 500
+    """Smallest diffusion step drawn (0..999); 500-950 measured best in benchmarks/prior_sds_sweep.py."""
+    t_max: int = 950
     """Largest diffusion step drawn (inclusive)."""
     weighting: str = "constant"
     """w(t): 'constant' (1) or 'sigma' (sqrt(1 - alpha_bar_t), down-weights small t)."""
