@@ -121,3 +121,18 @@ def test_bad_inputs(tmp_path: Path) -> None:
         list(iter_frames(clip, DecodeConfig(start_s=2.0, end_s=1.0)))
     with pytest.raises(VideoError, match="over the limit of 20"):
         list(iter_frames(clip, DecodeConfig(max_frames=20)))
+
+
+def test_trim_after_seek_matches_sequential_decode() -> None:
+    # A handheld clip, so neighbouring frames differ (by about 8 grey levels on average at 640 px).
+    clip = VIDEOS / "walker_crowd_handheld.avi"
+    frames = list(iter_frames(clip, DecodeConfig(start_s=3.0, end_s=3.2)))
+    assert len(frames) == 10 and frames[0].time_s == pytest.approx(3.0)
+    cap = cv2.VideoCapture(str(clip))
+    for _ in range(150):  # frame 150 is at 3.00 s (50 fps)
+        cap.grab()
+    ok, image = cap.read()
+    cap.release()
+    assert ok
+    small = cv2.resize(image, frames[0].image.shape[1::-1], interpolation=cv2.INTER_AREA)
+    assert np.abs(small.astype(int) - frames[0].image.astype(int)).mean() < 1.0
