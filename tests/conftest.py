@@ -63,7 +63,7 @@ def pg_url() -> Iterator[str]:
     finally:
         from app.db.session import get_engine
 
-        get_engine.cache_clear()
+        get_engine(url).dispose()
         with admin.connect() as conn:
             conn.execute(text("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = :n"), {"n": name})
             conn.execute(text(f'DROP DATABASE IF EXISTS "{name}"'))

@@ -6,6 +6,8 @@ share one file.
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
@@ -50,9 +52,32 @@ def make_engine(url: str) -> Engine:
     return create_engine(url, pool_pre_ping=True, **POOL)
 
 
-@lru_cache(maxsize=8)
+_ENGINES: dict[str, Engine] = {}
+_ENGINES_LOCK = threading.Lock()
+
+
 def get_engine(url: str) -> Engine:
-    return make_engine(url)
+    """The process's engine for `url` (one pool per URL)."""
+    with _ENGINES_LOCK:
+        if url not in _ENGINES:
+            _ENGINES[url] = make_engine(url)
+        return _ENGINES[url]
+
+
+def _forget_inherited_connections() -> None:
+    """In a forked child (a Celery pool process) never reuse the parent's pooled connections: two processes on
+    one socket corrupt each other's results ("PGRES_TUPLES_OK and no message from the libpq")."""
+    for engine in _ENGINES.values():
+        engine.dispose(close=False)
+
+
+def _after_fork_in_child() -> None:
+    _ENGINES_LOCK.release()
+    _forget_inherited_connections()
+
+
+os.register_at_fork(before=_ENGINES_LOCK.acquire, after_in_parent=_ENGINES_LOCK.release,
+                    after_in_child=_after_fork_in_child)
 
 
 @lru_cache(maxsize=8)
