@@ -110,3 +110,19 @@ def bundle_bytes(frames: int = 12, fps: float = 30.0, **replace: np.ndarray) -> 
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return buf.getvalue()
+
+
+@pytest.fixture(scope="session")
+def walk_bundle(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    """A track bundle made by the project's scenario generator from a real mocap walk (CMU 02_01): 24 frames at
+    30 fps, emdb-like keypoint/pose/SLAM noise. Returns the .npz bytes."""
+    from diffopt_core.eval.clips import load_mocap_clip
+    from diffopt_core.eval.scenario import make_scenario
+    from diffopt_core.eval.scenario_config import scenario_preset
+    from diffopt_core.io.bundle import save_bundle
+
+    clip = load_mocap_clip(shared_data / "mocap" / "cmu" / "asfamc" / "02" / "02_01.amc.gz")
+    scene = make_scenario(clip, scenario_preset("emdb-like"), seed=0, start=0, num_frames=24)
+    path = tmp_path_factory.mktemp("walk") / "walk.npz"
+    save_bundle(scene.bundle, path)
+    return path.read_bytes()

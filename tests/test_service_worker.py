@@ -98,9 +98,9 @@ def wait_for(client: TestClient, headers: dict, job_id: str, statuses: set[str],
     raise AssertionError(f"job {job_id} is {job['status']} after {timeout} s:\n{log.read_text()[-4000:]}")
 
 
-def test_upload_poll_download_npz(stack: tuple) -> None:
+def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
     settings, client, h, other, worker = stack
-    job = submit(client, h, bundle_bytes(frames=16), preset="fast", exports="glb,bvh,report")
+    job = submit(client, h, walk_bundle, preset="fast", exports="glb,bvh,report")
     done = wait_for(client, h, job["id"], {"succeeded", "failed"}, 180, worker.log)
     assert done["status"] == "succeeded", done["error"]
     assert done["progress"] == 100.0 and done["attempts"] == 1 and done["finished_at"]
@@ -111,10 +111,11 @@ def test_upload_poll_download_npz(stack: tuple) -> None:
     assert r.status_code == 200 and r.headers["etag"] == arts["motion.npz"]["etag"]
     (settings.data_dir / "motion.npz").write_bytes(r.content)
     motion = load_motion(settings.data_dir / "motion.npz")
-    assert motion.local_rotmats.shape == (16, 22, 3, 3) and motion.joints_world.shape == (16, 22, 3)
+    assert motion.local_rotmats.shape == (24, 22, 3, 3) and motion.joints_world.shape == (24, 22, 3)
     assert np.isfinite(motion.joints_world).all() and motion.fps == 30.0
     report = client.get(arts["report.json"]["url"], headers=h).json()
     assert report["input_kind"] == "bundle" and report["options"]["preset"] == "fast"
+    assert report["options"]["fit_overrides"] == TINY  # the worker's configuration reached the fit
     assert client.get(arts["motion.glb"]["url"], headers=h).content[:4] == b"glTF"
     assert client.get(arts["motion.npz"]["url"], headers=h | {"If-None-Match": r.headers["etag"]}).status_code == 304
     part = client.get(arts["motion.npz"]["url"], headers=h | {"Range": "bytes=10-99"})
