@@ -57,6 +57,12 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} CPU(s)"
 
 
+def _prior_steps(prior: object | None) -> int | None:
+    """Training steps of the prior checkpoint, from its metadata."""
+    meta = getattr(getattr(prior, "model", None), "meta", None) or {}
+    return meta.get("steps")
+
+
 def _bench(args: argparse.Namespace) -> int:
     from diffopt_core.prior import load_default_prior
 
@@ -74,7 +80,7 @@ def _bench(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     meta = {"command": "diffopt " + " ".join(sys.argv[1:]), "software_version": __version__,
             "machine": f"{machine()}, {args.threads} torch thread(s)",
-            "prior": getattr(prior, "name", None), "warnings": warnings}
+            "prior": getattr(prior, "name", None), "prior_steps": _prior_steps(prior), "warnings": warnings}
 
     def save(partial) -> None:
         if args.json:
