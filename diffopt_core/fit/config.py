@@ -32,7 +32,7 @@ class LossWeights:
     """Root orientation anchor (6D), stages 1 and 3."""
     warmup_trans: float = 1.0
     """Root translation anchor to the heuristic x_init (m^2), stages 1 and 3."""
-    sds: float = 0.02
+    sds: float = 0.1
     """Score distillation term L_Diff (stages 2 and 3)."""
     keypoints_2d: float = 1.0
     """Geman-McClure reprojection term L_2D."""
