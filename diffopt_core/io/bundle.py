@@ -6,7 +6,6 @@ Units: metres, pixels. Camera: OpenCV pinhole, x_cam = R_cam_from_world @ x_worl
 
 from __future__ import annotations
 
-import io
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.body.canonical import NUM_COCO, NUM_JOINTS
+from diffopt_core.io.atomic import save_npz_atomic
 from diffopt_core.errors import BundleError
 
 FORMAT_VERSION = 1
@@ -243,9 +243,4 @@ def load_bundle(path: str | Path) -> TrackBundle:
 
 def save_bundle(bundle: TrackBundle, path: str | Path) -> None:
     """Write atomically (temporary file, then rename)."""
-    p = Path(path)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **bundle.to_arrays())
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(p)
+    save_npz_atomic(path, bundle.to_arrays())

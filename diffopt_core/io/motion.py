@@ -5,7 +5,6 @@ World: right-handed, +Y up, metres, gravity along -Y, origin at the first frame'
 
 from __future__ import annotations
 
-import io
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
+from diffopt_core.io.atomic import save_npz_atomic
 from diffopt_core.errors import FormatError
 
 FORMAT_VERSION = 1
@@ -57,12 +57,7 @@ class MotionData:
 
 def save_motion(motion: MotionData, path: str | Path) -> None:
     """Write atomically: a reader never sees a half-written file."""
-    p = Path(path)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **motion.to_arrays())
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(p)
+    save_npz_atomic(path, motion.to_arrays())
 
 
 def load_motion(path: str | Path) -> MotionData:
