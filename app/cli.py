@@ -91,6 +91,7 @@ def _serve(args: argparse.Namespace) -> int:
     from app.main import create_app
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # the readiness check reads the revision often
     settings = _settings(args.data_dir)
     _prepare_database(settings)
     app = create_app(settings)
