@@ -39,7 +39,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.store = make_upload_store(settings)
     install_handlers(app)
-    app.middleware("http")(metrics.middleware)
+    app.add_middleware(metrics.MetricsMiddleware)
     metrics.register_job_collector(settings.resolved_database_url)
     app.include_router(jobs.router)
     app.include_router(artifacts.router)
