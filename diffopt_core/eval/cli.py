@@ -57,6 +57,22 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} CPU(s)"
 
 
+def git_commit() -> str | None:
+    """The source checkout's commit (with '+dirty' for uncommitted changes), or None outside a git checkout."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "diffopt_core"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
 def _prior_steps(prior: object | None) -> int | None:
     """Training steps of the prior checkpoint, from its metadata."""
     meta = getattr(getattr(prior, "model", None), "meta", None) or {}
@@ -80,7 +96,8 @@ def _bench(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     meta = {"command": "diffopt " + " ".join(sys.argv[1:]), "software_version": __version__,
             "machine": f"{machine()}, {args.threads} torch thread(s)",
-            "prior": getattr(prior, "name", None), "prior_steps": _prior_steps(prior), "warnings": warnings}
+            "prior": getattr(prior, "name", None), "prior_steps": _prior_steps(prior), "git_commit": git_commit(),
+            "warnings": warnings}
 
     def save(partial) -> None:
         if args.json:
