@@ -9,7 +9,8 @@ import hashlib
 import hmac
 import secrets
 
-from fastapi import Depends, Request
+from fastapi import Depends, Security
+from fastapi.security import APIKeyHeader
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -45,9 +46,12 @@ def lookup_key(session: Session, key: str) -> ApiKey | None:
     return row
 
 
-def require_key(request: Request, session: Session = Depends(get_session)) -> ApiKey:
+API_KEY_HEADER = APIKeyHeader(name=KEY_HEADER, auto_error=False,
+                              description="created with `diffopt keys create --name NAME`")
+
+
+def require_key(key: str | None = Security(API_KEY_HEADER), session: Session = Depends(get_session)) -> ApiKey:
     """The caller's key, or 401 (no key, unknown key, revoked key)."""
-    key = request.headers.get(KEY_HEADER)
     if not key:
         raise Unauthorized(f"send your API key in the {KEY_HEADER} header", headers={"WWW-Authenticate": "ApiKey"})
     row = lookup_key(session, key)

@@ -6,7 +6,7 @@ import logging
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Header, Query, Request
+from fastapi import APIRouter, Depends, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
@@ -18,8 +18,8 @@ from app.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
 from app.deps import get_session, releases_connection
 from app.jobs import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
 from app.problems import Conflict, NotReady, Problem, Unprocessable
-from app.settings import Settings
 from app.schemas import EXPORTS, PRESETS, JobList, JobOptions, JobRead, ProblemRead
+from app.settings import Settings
 from app.storage import UploadStore
 from app.uploads import ReceivedUpload, receive_upload
 from app.validation import detect_kind, validate_bundle, validate_video
