@@ -15,17 +15,23 @@ from diffopt_core import __version__
 from diffopt_core.errors import DiffoptError
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="diffopt", description=__doc__.splitlines()[0])
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """All subcommands, or only `command`'s when it names one (its module may import torch: ~10 s on 2 cores)."""
+    parser = argparse.ArgumentParser(prog="diffopt", description="Global human motion from a moving camera.")
     parser.add_argument("--version", action="version", version=f"diffopt {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for ep in sorted(entry_points(group="diffopt.commands"), key=lambda e: e.name):
+    eps = sorted(entry_points(group="diffopt.commands"), key=lambda e: e.name)
+    chosen = [ep for ep in eps if ep.name == command]
+    for ep in chosen or eps:
         ep.load()(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    # `run` is registered by the `track` entry point.
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser({"run": "track"}.get(first, first))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

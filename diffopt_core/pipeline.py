@@ -188,8 +188,10 @@ def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_pat
         from diffopt_core.io.glb import export_glb
         return [_atomic(out_dir, "motion.glb", lambda p: export_glb(motion, p))]
     if export == "bvh":
-        from diffopt_core.io.bvh_writer import export_bvh
-        return [_atomic(out_dir, "motion.bvh", lambda p: export_bvh(motion, p))]
+        from diffopt_core.io.bvh_writer import BvhConfig, bvh_metadata, export_bvh
+        meta = json.dumps(bvh_metadata(motion), indent=2)  # units and axes: BVH has no place for them
+        return [_atomic(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, BvhConfig(sidecar=False))),
+                _atomic(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
     if export == "report":
         doc = {"input_kind": kind, "options": dataclasses.asdict(options), "fit": fit_report}
         text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)

@@ -119,7 +119,7 @@ def test_keys_cli_then_serve_survives_a_restart_with_a_queued_job(tmp_path: Path
         done = poll(served.url, h, job_id, log)
         assert done["status"] == "succeeded", done
         arts = httpx.get(f"{served.url}/v1/jobs/{job_id}/artifacts", headers=h).json()["items"]
-        assert {a["name"] for a in arts} == {"motion.npz", "motion.bvh"}
+        assert {a["name"] for a in arts} == {"motion.npz", "motion.bvh", "motion.bvh.json"}
         npz = httpx.get(f"{served.url}/v1/jobs/{job_id}/artifacts/motion.npz", headers=h)
         assert npz.status_code == 200 and npz.headers["content-type"] == "application/x-npz"
         (tmp_path / "motion.npz").write_bytes(npz.content)

@@ -104,7 +104,7 @@ def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
     assert done["status"] == "succeeded", done["error"]
     assert done["progress"] == 100.0 and done["attempts"] == 1 and done["finished_at"]
     arts = {a["name"]: a for a in client.get(f"/v1/jobs/{job['id']}/artifacts", headers=h).json()["items"]}
-    assert set(arts) == {"motion.npz", "motion.glb", "motion.bvh", "report.json"}
+    assert set(arts) == {"motion.npz", "motion.glb", "motion.bvh", "motion.bvh.json", "report.json"}
     assert arts["motion.glb"]["media_type"] == "model/gltf-binary"
     r = client.get(arts["motion.npz"]["url"], headers=h)
     assert r.status_code == 200 and r.headers["etag"] == arts["motion.npz"]["etag"]
