@@ -115,6 +115,9 @@ def _mean_dicts(items: list[dict[str, dict[str, float]]]) -> dict[str, dict[str,
 
 
 def _mean_metrics(records: list[RunRecord], with_vertices: bool) -> dict[str, dict[str, float]]:
+    """Seed mean of one clip and method; NaN where a run failed or has not run yet (a partial result)."""
+    if not records:
+        return nan_metrics(with_vertices)
     return _mean_dicts([r.metrics if r.metrics is not None else nan_metrics(with_vertices) for r in records])
 
 
