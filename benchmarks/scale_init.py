@@ -1,0 +1,58 @@
+"""How well the fit's starting point recovers the SLAM translation scale, and what the scale error costs.
+
+    python benchmarks/scale_init.py [--clip PATH] [--seeds 0 1 2]
+
+For each corruption group alone (clean, keypoints, pose, SLAM drift) and for the full emdb-like preset: the ratio
+of the estimated to the true scale, and the init's G-MPJPE with the estimated and with the true (oracle) scale.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+from unittest import mock
+
+from diffopt_core.body.model import load_body
+from diffopt_core.eval.clips import load_mocap_clip
+from diffopt_core.eval.protocols import g_mpjpe
+from diffopt_core.eval.scenario import make_scenario
+from diffopt_core.eval.scenario_config import KeypointNoiseConfig, PoseNoiseConfig, SlamConfig, scenario_preset
+from diffopt_core.fit import initial_motion
+from diffopt_core.fit import init as fit_init
+
+WALK = Path(__file__).resolve().parents[1].parent / "shared/data/mocap/bandai/dataset-1/dataset-1_walk_active_001.bvh.gz"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clip", default=str(WALK))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    args = ap.parse_args()
+    clip = load_mocap_clip(args.clip)
+    base = scenario_preset("emdb-like")
+    no_kp = KeypointNoiseConfig(sigma_px_per_1000=0, outlier_rate=0, swap_rate=0, occlusion_rate=0,
+                                frame_dropout_rate=0)
+    no_pose = PoseNoiseConfig(joint_sigma_deg=0, joint_bias_deg=0, joint_slow_deg=0, root_sigma_deg=0,
+                              root_bias_deg=0, root_slow_deg=0, flip_rate=0, shape_sigma=0)
+    no_slam = SlamConfig(drift_fraction=0, rot_drift_deg_per_s=0)
+    groups = {"clean": replace(base, keypoints=no_kp, pose=no_pose, slam=no_slam),
+              "keypoint noise only": replace(base, pose=no_pose, slam=no_slam),
+              "pose noise only": replace(base, keypoints=no_kp, slam=no_slam),
+              "SLAM drift only": replace(base, keypoints=no_kp, pose=no_pose), "emdb-like": base}
+    print("| inputs | seed | estimated / true scale | init G-MPJPE (mm) | with the true scale |")
+    print("|---|---:|---:|---:|---:|")
+    for name, cfg in groups.items():
+        for seed in args.seeds:
+            sc = make_scenario(clip, cfg, seed=seed, num_frames=100)
+            true_s = 1.0 / sc.camera.slam_scale
+            est = fit_init.prepare_start(sc.bundle, load_body()).slam_scale
+            gt = sc.truth.joints_world
+            g_est = g_mpjpe(initial_motion(sc.bundle).joints_world, gt)
+            with mock.patch.object(fit_init, "stance_foot_scale", lambda *_: true_s):
+                g_true = g_mpjpe(initial_motion(sc.bundle).joints_world, gt)
+            print(f"| {name} | {seed} | {est / true_s:.2f} | {g_est:.0f} | {g_true:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
