@@ -80,7 +80,7 @@ def _prior_steps(prior: object | None) -> int | None:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from diffopt_core.prior import load_default_prior
+    from diffopt_core.prior import load_default_prior, load_prior
 
     torch.set_num_threads(args.threads)
     cfg = BenchConfig(preset=args.preset, seeds=tuple(args.seeds), protocol=args.protocol,
@@ -89,7 +89,7 @@ def _bench(args: argparse.Namespace) -> int:
                       with_vertices=not args.no_vertices)
     cfg.check()
     clips = [load_mocap_clip(p) for p in args.clips]
-    prior = load_default_prior()
+    prior = load_prior(args.prior) if args.prior else load_default_prior()
     warnings = check_clips([c.name for c in clips], held_out_names(prior), args.allow_seen_clips)
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
@@ -156,6 +156,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--iters", nargs=3, type=int, metavar=("WARMUP", "GUIDANCE", "FINETUNE"), default=None)
     b.add_argument("--threads", type=int, default=1, help="torch threads (default 1; the machine is shared)")
     b.add_argument("--no-vertices", action="store_true", help="skip MPVPE / G-MPVPE (skinning)")
+    b.add_argument("--prior", default=None, metavar="CKPT", help="prior checkpoint (default: the shipped one)")
     b.add_argument("--allow-seen-clips", action="store_true", help="allow clips the prior was trained on")
     b.set_defaults(func=_bench)
     s = subparsers.add_parser("scenario", help="measure the inputs a scenario preset generates")
