@@ -6,7 +6,8 @@
    interpolated.
 2. Monocular-SLAM scale: the camera translation scale s under which, on every frame, one foot stays planted
    (robust 1D search); SLAM scale is otherwise arbitrary.
-3. Gravity: the mean torso direction (pelvis to spine3) of the initial poses is taken as up; the world is rotated
+3. Gravity: the normal of the plane the planted feet move on when they cover a metre or more, else the mean torso
+   direction (pelvis to spine3) of the initial poses; the world is rotated
    so that it is +Y, the first frame's heading becomes +Z and the first pelvis, projected to the floor (5th
    percentile of foot height), becomes the origin.
 """
@@ -27,6 +28,8 @@ from diffopt_core.io.bundle import TrackBundle
 
 MIN_KEYPOINTS = 4
 MIN_DEPTH_M = 0.3
+GROUND_MIN_EXTENT_M = 1.0
+GROUND_MAX_TILT_DEG = 25.0
 SCALE_SMOOTHING_S = 0.05 # depth noise of the initial poses and camera shake dwarf a foot's per-frame motion
 
 
@@ -123,6 +126,26 @@ def stance_foot_scale(feet_rel: Tensor, C: Tensor) -> float:
     return float(grid[rho.sum(1).argmin()])
 
 
+def ground_normal(feet_world: Tensor, torso_up: Tensor) -> Tensor:
+    """Up as the normal of the plane the planted feet walk on, when they cover enough ground; else `torso_up`.
+
+    feet_world (T, 4, 3): ankles and toes in the metric SLAM world. The planted point of a frame is its lowest foot
+    point along `torso_up`; the plane is a total-least-squares fit (smallest principal axis). It is used only when
+    the points span at least GROUND_MIN_EXTENT_M along both in-plane axes' combined spread and the normal is within
+    GROUND_MAX_TILT_DEG of the torso estimate (regressor bias in the spine tilts the torso by several degrees; a
+    walked path does not tilt).
+    """
+    lowest = feet_world[torch.arange(feet_world.shape[0]), (feet_world @ torso_up).argmin(1)]
+    centred = lowest - lowest.mean(0)
+    _, S, Vh = torch.linalg.svd(centred, full_matrices=False)
+    extent = 4.0 * float(S[0]) / np.sqrt(max(lowest.shape[0], 1))  # ~ the path's length scale
+    normal = Vh[-1] * torch.sign(Vh[-1] @ torso_up)
+    tilt = float(torch.rad2deg(torch.arccos((normal @ torso_up).clamp(-1, 1))))
+    if extent < GROUND_MIN_EXTENT_M or tilt > GROUND_MAX_TILT_DEG:
+        return torso_up
+    return normal
+
+
 def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
     warnings: list[str] = []
     f64 = torch.float64
@@ -158,6 +181,7 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
     feet_rel = smooth_in_time((Rt[:, None] @ toes[..., None])[..., 0], bundle.fps, SCALE_SMOOTHING_S)
     s = stance_foot_scale(feet_rel, smooth_in_time(C, bundle.fps, SCALE_SMOOTHING_S))
     p_w1 = a + s * C
+    up = ground_normal(feet_rel + s * C[:, None], up)
     A = rotation_between(up, torch.tensor([0.0, 1.0, 0.0], dtype=f64))
     yaw = heading_angle(A @ G_w1[0, 0])
     M = yaw_rotmat(-yaw) @ A
