@@ -1,6 +1,6 @@
 """Training-step and single-window forward time of denoiser candidates on this CPU.
 
-Run: nice -n 5 python benchmarks/prior_step_time.py --threads 2 --steps 5
+Run: nice -n 5 python benchmarks/prior_step_time.py --threads 2 --steps 5   (or --compare-threads)
 Prints one markdown table row per candidate (the model card's size comparison).
 """
 
@@ -56,7 +56,17 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--compare-threads", action="store_true",
+                    help="time the shipped size (4 x 192, window 64) with 1 and 2 threads, alternating, twice")
     args = ap.parse_args()
+    if args.compare_threads:
+        print(f"load average at start: {os.getloadavg()[0]:.2f}")
+        for threads in (1, 2, 1, 2):
+            torch.set_num_threads(threads)
+            _, s, _ = time_candidate(4, 192, 64, args.batch, args.steps)
+            print(f"4 x 192, window 64, threads={threads}: {s:.3f} s per training step", flush=True)
+        print(f"load average at end: {os.getloadavg()[0]:.2f}")
+        return
     torch.set_num_threads(args.threads)
     print(f"threads={args.threads} batch={args.batch} load average at start: {os.getloadavg()[0]:.2f}")
     print("| layers x width | window | params | train step (s) | frames/s trained | 1-window forward (ms) |")
