@@ -15,15 +15,19 @@ TRIMMED_CLIPS: tuple[str, ...] = (
     "bandai/dataset-2/dataset-2_walk_exhausted_003.bvh.gz",  # walk, 315 frames at 30 fps
     "bandai/dataset-2/dataset-2_walk-turn-right_masculine_007.bvh.gz",  # walk with a turn, 210
     "bandai/dataset-2/dataset-2_run_exhausted_018.bvh.gz",  # run, 135
-    "cmu/acrnn_dance/salsa/14.bvh",  # salsa, 975
-    "cmu/asfamc/01/01_09.amc.gz",  # playground: climb, hang, swing, drop, 1060
 )
 """Trimmed protocol: each clip's most dynamic 100 frames."""
 UNTRIMMED_CLIPS: tuple[str, ...] = (
-    "cmu/asfamc/01/01_09.amc.gz",
     "bandai/dataset-2/dataset-2_walk_exhausted_003.bvh.gz",
 )
-"""Untrimmed protocol: whole clips from frame 0 (01_09 is the longest held-out clip, 1060 frames)."""
+"""Untrimmed protocol: whole clips from frame 0."""
+EXTRA_CLIPS: tuple[str, ...] = (
+    "cmu/acrnn_dance/salsa/14.bvh",  # salsa, 975 frames
+    "cmu/asfamc/01/01_09.amc.gz",  # playground: climb, hang, swing, drop, 1060 frames
+)
+"""Held-out long clips used for the input measurements; the next to benchmark when CPU time allows."""
+INPUT_CLIPS = TRIMMED_CLIPS + EXTRA_CLIPS
+"""Clips of the input-quality table (`accuracy_inputs.py`)."""
 
 
 def mocap_root() -> Path:
@@ -43,8 +47,8 @@ def main() -> int:
 
     prior = load_default_prior()
     held = set(prior.model.held_out) if prior is not None else None
-    bad = [n for n in TRIMMED_CLIPS + UNTRIMMED_CLIPS if held is not None and n not in held]
-    for n in dict.fromkeys(TRIMMED_CLIPS + UNTRIMMED_CLIPS):
+    bad = [n for n in INPUT_CLIPS + UNTRIMMED_CLIPS if held is not None and n not in held]
+    for n in dict.fromkeys(INPUT_CLIPS + UNTRIMMED_CLIPS):
         print(n, "held out" if held is not None and n in held else "NOT HELD OUT" if held else "(no prior)")
     return 1 if bad else 0
 

@@ -3,7 +3,7 @@
     python benchmarks/accuracy_inputs.py [--seeds 0 1 2]
     python benchmarks/accuracy_inputs.py --config     # the presets' parameters instead
 
-Each figure is the mean over the trimmed segments of `accuracy_clips.TRIMMED_CLIPS` and the seeds (see
+Each figure is the mean over the trimmed segments of `accuracy_clips.INPUT_CLIPS` and the seeds (see
 `diffopt_core/eval/inputs.py` for the definitions).
 """
 
@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from accuracy_clips import TRIMMED_CLIPS, paths
+from accuracy_clips import INPUT_CLIPS, paths
 from diffopt_core.eval.clips import load_mocap_clip, segments
 from diffopt_core.eval.inputs import FIGURES, measure_inputs
 from diffopt_core.eval.scenario import make_scenario
@@ -40,7 +40,7 @@ def main() -> int:
     if args.config:
         print_config()
         return 0
-    clips = [load_mocap_clip(p) for p in paths(TRIMMED_CLIPS)]
+    clips = [load_mocap_clip(p) for p in paths(INPUT_CLIPS)]
     table: dict[str, dict[str, float]] = {}
     for name, cfg in PRESETS.items():
         rows = [measure_inputs(make_scenario(seg.clip, cfg, seed, seg.start, seg.length))
