@@ -155,3 +155,14 @@ def test_cli_rejects_a_bad_bundle_with_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.npz" in lines[0] and "missing key 'keypoints'" in lines[0]
     assert not (tmp_path / "o" / "motion.npz").exists()
+
+
+def test_nan_on_undetected_keypoints_does_not_leak(noisy_scene):
+    import dataclasses
+
+    kp = noisy_scene.bundle.keypoints.copy()
+    kp[::7, 3, :2] = np.nan
+    kp[::7, 3, 2] = 0.0
+    bundle = dataclasses.replace(noisy_scene.bundle, keypoints=kp)  # built directly, not validated
+    result = fit(bundle, quick(iters={"warmup": 3, "guidance": 3, "finetune": 3}))
+    assert np.isfinite(result.motion.joints_world).all() and np.isfinite(result.report["reprojection_px"])

@@ -154,7 +154,9 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
     R = torch.as_tensor(bundle.cam_R, dtype=f64)
     t = torch.as_tensor(bundle.cam_t, dtype=f64)
     K = torch.as_tensor(bundle.cam_intrinsics, dtype=f64)
-    kp = torch.as_tensor(bundle.keypoints, dtype=f64)
+    kp = torch.as_tensor(bundle.keypoints, dtype=f64).clone()
+    # Undetected keypoints may hold NaN (docs/bundle.md); zero them so that "NaN x confidence 0" cannot leak.
+    kp[..., :2] = torch.where(kp[..., 2:] > 0, kp[..., :2], torch.zeros_like(kp[..., :2]))
     T = kp.shape[0]
 
     joints_c, G_c = body.forward_kinematics(theta_cam, torch.zeros(T, 3, dtype=f64), rest)
