@@ -87,3 +87,18 @@ def test_skinning_rest_pose_is_identity_and_weights_are_valid():
     assert (posed[0] - body.rest_vertices()).abs().max() < 1e-6
     w = torch.as_tensor(body.skin_weights)
     assert (w >= 0).all() and torch.allclose(w.sum(1), torch.ones(w.shape[0]), atol=1e-5)
+
+
+def test_skinning_matches_a_per_influence_reference():
+    body = load_body()
+    torch.manual_seed(5)
+    L = rot.axis_angle_to_rotmat(0.4 * torch.randn(2, 22, 3, dtype=torch.float64))
+    trans = torch.randn(2, 3, dtype=torch.float64)
+    posed = body.skin(L, trans)
+    rest_j, verts = body.rest_joints(), body.rest_vertices()
+    joints, G = body.forward_kinematics(L, trans, rest_j)
+    idx = torch.as_tensor(body.skin_joints.astype("int64"))
+    w = torch.as_tensor(body.skin_weights, dtype=torch.float64)
+    ref = sum(w[:, k, None] * ((G[:, idx[:, k]] @ (verts - rest_j[idx[:, k]])[..., None])[..., 0] + joints[:, idx[:, k]])
+              for k in range(4))
+    assert (posed - ref).abs().max() < 1e-9

@@ -94,16 +94,21 @@ class CanonicalBody:
         return torch.cat((joints, face), dim=-2).index_select(-2, index)
 
     def skin(self, local_rotmats: Tensor, root_trans: Tensor, shape: Tensor | None = None) -> Tensor:
-        """Linear blend skinning: (T, 22, 3, 3), (T, 3) -> posed vertices (T, V, 3)."""
+        """Linear blend skinning: (T, 22, 3, 3), (T, 3) -> posed vertices (T, V, 3).
+
+        Blends the 22 joint transforms per vertex first (x' = (sum_k w_k G_k) x + sum_k w_k (p_k - G_k r_k)),
+        which costs O(T V) 3x3 products instead of O(4 T V).
+        """
         rest_j = self.rest_joints(shape).to(local_rotmats.dtype)
         verts = self.rest_vertices(shape).to(local_rotmats.dtype)
         joints, G = forward_kinematics(local_rotmats, root_trans, rest_j)
-        idx = torch.as_tensor(self.skin_joints.astype(np.int64))
-        w = torch.as_tensor(self.skin_weights, dtype=verts.dtype)
-        local = verts[:, None, :] - rest_j[idx]  # (V, 4, 3)
-        Gk = G[:, idx]  # (T, V, 4, 3, 3)
-        posed = torch.einsum("tvkab,vkb->tvka", Gk, local) + joints[:, idx]
-        return (posed * w[None, :, :, None]).sum(-2)
+        dense = torch.zeros(self.num_vertices, NUM_JOINTS, dtype=verts.dtype)
+        dense.scatter_add_(1, torch.as_tensor(self.skin_joints.astype(np.int64)),
+                           torch.as_tensor(self.skin_weights, dtype=verts.dtype))
+        offset = joints - torch.einsum("tkab,kb->tka", G, rest_j)  # (T, 22, 3)
+        A = torch.einsum("vk,tkab->tvab", dense, G)
+        b = torch.einsum("vk,tka->tva", dense, offset)
+        return torch.einsum("tvab,vb->tva", A, verts) + b
 
 
 def forward_kinematics(local_rotmats: Tensor, root_trans: Tensor, rest_joints: Tensor) -> tuple[Tensor, Tensor]:
