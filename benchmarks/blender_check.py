@@ -60,6 +60,7 @@ def _blender_main(glb: str, bvh: str, bvh_scale: float, joints: list[str]) -> di
     scene = bpy.context.scene
     scene.render.fps = max(1, int(round(fps)))
     scene.render.fps_base = scene.render.fps / fps  # Blender places glTF keys at time x scene fps
+    _patch_numpy_aliases()
     bpy.ops.import_scene.gltf(filepath=glb)
     arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     start, end = frame_range(arm)
@@ -75,6 +76,14 @@ def _blender_main(glb: str, bvh: str, bvh_scale: float, joints: list[str]) -> di
     result["bvh"] = {"frames": end - start + 1, "scene_fps": bpy.context.scene.render.fps /
                      bpy.context.scene.render.fps_base, "positions": track(arm, start, end)}
     return result
+
+
+def _patch_numpy_aliases() -> None:
+    """Debian's Blender 3.4.1 glTF add-on uses `np.bool`, removed in NumPy 1.24 (Debian 12 ships 1.24.2)."""
+    import numpy as np
+
+    if "bool" not in np.__dict__:
+        np.bool = bool
 
 
 def _patch_bvh_importer() -> None:

@@ -13,6 +13,8 @@ fi
 need=()
 command -v chromium >/dev/null || need+=(chromium)
 command -v node >/dev/null || need+=(nodejs npm)
+# Blender is optional (its import test skips without it); where it is installed, its glTF importer needs numpy.
+if command -v blender >/dev/null && ! dpkg -s python3-numpy >/dev/null 2>&1; then need+=(python3-numpy); fi
 if [ ${#need[@]} -gt 0 ] && [ "$(id -u)" = 0 ]; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}"
 fi

@@ -11,6 +11,7 @@ import json
 import shutil
 import socket
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -153,7 +154,7 @@ def test_routes_serve_pages_and_refuse_traversal() -> None:
 
 def test_viewer_module_does_not_import_torch() -> None:
     code = "import sys, app.viewer.routes; print('torch' in sys.modules)"
-    out = subprocess.run([shutil.which("python") or "python", "-c", code], cwd=REPO, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
 
