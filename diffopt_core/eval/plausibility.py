@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from diffopt_core.body.canonical import FOOT_JOINTS, PARENTS
+from diffopt_core.camera.pinhole import project_points
 from diffopt_core.eval.alignment import UP_AXIS, EvalInputError, check_points
 from diffopt_core.eval.metrics import M_TO_MM
 from diffopt_core.eval.protocols import jitter
@@ -74,12 +75,7 @@ def project(points_world: np.ndarray, cam_R: np.ndarray, cam_t: np.ndarray, intr
     T = x.shape[0]
     if R.shape != (T, 3, 3) or t.shape != (T, 3) or K.shape != (T, 4):
         raise EvalInputError(f"camera: expected (T,3,3), (T,3), (T,4) with T={T}, got {R.shape}, {t.shape}, {K.shape}")
-    xc = np.einsum("tij,tnj->tni", R, x) + t[:, None]
-    z = xc[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[:, None, 0] * xc[..., 0] / z + K[:, None, 2]
-        v = K[:, None, 1] * xc[..., 1] / z + K[:, None, 3]
-    uv = np.stack((u, v), axis=-1)
+    uv, z = project_points(x, R, t, K)
     uv[z <= 1e-6] = np.nan
     return uv
 

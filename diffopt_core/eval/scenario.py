@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from diffopt_core.body.model import CanonicalBody, load_body
+from diffopt_core.camera.pinhole import project_points
 from diffopt_core.eval.alignment import heading_from_rotmats
 from diffopt_core.eval.camera_path import operator_camera, slam_camera
 from diffopt_core.eval.corruption import corrupt_keypoints, corrupt_pose, corrupt_shape
@@ -56,16 +57,6 @@ def stream(seed: int, clip: str, start: int, stage: str) -> np.random.Generator:
     """An independent, reproducible generator per (seed, clip, segment, stage)."""
     key = int(hashlib.sha1(f"{clip}:{start}".encode()).hexdigest()[:12], 16)
     return np.random.default_rng([int(seed), key, _STREAMS[stage]])
-
-
-def project_points(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(T, N, 3) world points -> (T, N, 2) pixels and (T, N) depths."""
-    xc = np.einsum("tij,tnj->tni", R, points) + t[:, None]
-    z = xc[..., 2]
-    zs = np.where(np.abs(z) < 1e-6, 1e-6, z)
-    u = K[:, None, 0] * xc[..., 0] / zs + K[:, None, 2]
-    v = K[:, None, 1] * xc[..., 1] / zs + K[:, None, 3]
-    return np.stack((u, v), -1), z
 
 
 def true_coco_points(truth: GroundTruth, body: CanonicalBody) -> np.ndarray:

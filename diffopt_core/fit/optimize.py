@@ -20,6 +20,7 @@ from torch import Tensor
 from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_INDEX
 from diffopt_core.body.model import CanonicalBody, load_body
+from diffopt_core.camera.pinhole import project_points
 from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
@@ -275,9 +276,6 @@ def reprojection_error_px(m: MotionData, bundle: TrackBundle) -> float:
     joints, G = body.forward_kinematics(R, torch.as_tensor(m.root_trans), torch.as_tensor(m.rest_joints))
     shape = torch.as_tensor(bundle.body_shape) if bundle.body_shape is not None else None
     kp3d = body.coco_keypoints(joints, G, shape).numpy()
-    pc = np.einsum("tab,tnb->tna", m.cam_R, kp3d) + m.cam_t[:, None]
-    K = m.cam_intrinsics
-    uv = np.stack((K[:, None, 0] * pc[..., 0] / pc[..., 2] + K[:, None, 2],
-                   K[:, None, 1] * pc[..., 1] / pc[..., 2] + K[:, None, 3]), -1)
+    uv, _ = project_points(kp3d, m.cam_R, m.cam_t, m.cam_intrinsics)
     conf = bundle.keypoints[..., 2] > 0
     return float(np.linalg.norm(uv - bundle.keypoints[..., :2], axis=-1)[conf].mean())

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
+from diffopt_core.camera.pinhole import project_points
 from diffopt_core.errors import ConfigError, FormatError, VideoError
 
 
@@ -83,13 +84,8 @@ def project_joints(motion: Any) -> tuple[np.ndarray, np.ndarray]:
     if X.shape != (T, NUM_JOINTS, 3) or R.shape != (T, 3, 3) or t.shape != (T, 3) or K.shape != (T, 4):
         raise FormatError(f"need joints_world (T,22,3), cam_R (T,3,3), cam_t (T,3), cam_intrinsics (T,4); got "
                           f"{X.shape}, {R.shape}, {t.shape}, {K.shape}")
-    Xc = np.einsum("tij,tkj->tki", R, X) + t[:, None, :]
-    z = Xc[..., 2]
-    front = z > 1e-3
-    zs = np.where(front, z, 1.0)
-    uv = np.stack([K[:, None, 0] * Xc[..., 0] / zs + K[:, None, 2], K[:, None, 1] * Xc[..., 1] / zs + K[:, None, 3]],
-                  axis=-1)
-    return uv, front
+    uv, z = project_points(X, R, t, K)
+    return uv, z > 1e-3
 
 
 def write_overlay_video(motion: Any, path: str | Path, video: str | Path | None = None,
