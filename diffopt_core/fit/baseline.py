@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from diffopt_core import __version__
 from diffopt_core.body.model import load_body

@@ -40,6 +40,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from diffopt_core.fit import fit
+    from diffopt_core.io.atomic import write_bytes_atomic
     from diffopt_core.io.bundle import load_bundle
     from diffopt_core.io.motion import save_motion
     from diffopt_core.prior import load_default_prior
@@ -59,9 +60,7 @@ def run_fit(args: argparse.Namespace) -> int:
     result = fit(bundle, cfg, prior, on_progress=on_progress)
     bar.close()
     save_motion(result.motion, args.out / "motion.npz")
-    tmp = args.out / "report.json.tmp"
-    tmp.write_text(json.dumps(result.report, indent=2))
-    tmp.replace(args.out / "report.json")
+    write_bytes_atomic(args.out / "report.json", json.dumps(result.report, indent=2).encode())
     r = result.report
     print(f"fitted {r['frames']} frames at {r['fps']:g} fps in {r['seconds_total']:.1f} s; "
           f"prior {'ON (' + str(r['prior']['name']) + ')' if r['prior']['used'] else 'OFF'}; "

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.body.canonical import NUM_COCO, NUM_JOINTS
-from diffopt_core.io.atomic import save_npz_atomic
 from diffopt_core.errors import BundleError
+from diffopt_core.io.atomic import save_npz_atomic
 
 FORMAT_VERSION = 1
 MAX_FPS = 240.0

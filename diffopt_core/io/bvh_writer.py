@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
 from diffopt_core.errors import ConfigError, FormatError
+from diffopt_core.io.atomic import write_bytes_atomic
 
 UNITS_PER_METRE = {"cm": 100.0, "m": 1.0}
 _END_SITE_FRACTION = {"head": 1.0, "left_wrist": 0.7, "right_wrist": 0.7, "left_foot": 0.6, "right_foot": 0.6}
@@ -48,10 +49,10 @@ def export_bvh(motion: Any, path: str | Path, config: BvhConfig = BvhConfig()) -
     """Write `motion` (a `MotionData`) as BVH at `path` (and its JSON sidecar); returns the BVH size in bytes."""
     text = to_bvh_text(motion, config)
     path = Path(path)
-    _atomic_write(path, text.encode("ascii"))
+    write_bytes_atomic(path, text.encode("ascii"))
     if config.sidecar:
         meta = bvh_metadata(motion, config)
-        _atomic_write(path.with_name(path.name + ".json"), (json.dumps(meta, indent=2) + "\n").encode())
+        write_bytes_atomic(path.with_name(path.name + ".json"), (json.dumps(meta, indent=2) + "\n").encode())
     return len(text)
 
 
@@ -170,8 +171,4 @@ def _write_joint(out: io.StringIO, j: int, rest: np.ndarray, depth: int, fmt: st
     out.write(f"{pad}}}\n")
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_bytes(data)
-    tmp.replace(path)
 

@@ -32,6 +32,7 @@ from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
 from diffopt_core.errors import ConfigError, FormatError
 from diffopt_core.geometry.rotations import rotmat_to_quat
+from diffopt_core.io.atomic import write_bytes_atomic
 from diffopt_core.io.bvh_writer import check_rotations, checked_motion_arrays
 
 _FLOAT, _UINT, _USHORT, _UBYTE = 5126, 5125, 5123, 5121
@@ -94,10 +95,7 @@ def export_glb(motion: Any, path: str | Path, mesh: SkinnedMesh | None = None,
     `mesh` defaults to the canonical body for the motion's shape (`body_mesh_for`).
     """
     data = to_glb_bytes(motion, body_mesh_for(motion) if mesh is None else mesh, config)
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_bytes(data)
-    tmp.replace(path)
+    write_bytes_atomic(path, data)
     return len(data)
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
-from diffopt_core.io.atomic import save_npz_atomic
 from diffopt_core.errors import FormatError
+from diffopt_core.io.atomic import save_npz_atomic
 
 FORMAT_VERSION = 1
 _ARRAYS = ("local_rotmats", "root_trans", "rest_joints", "joints_world", "cam_R", "cam_t", "cam_intrinsics",
