@@ -29,9 +29,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    # `run` is registered by the `track` entry point.
-    first = next((a for a in argv if not a.startswith("-")), None)
-    parser = build_parser({"run": "track"}.get(first, first))
+    parser = build_parser(next((a for a in argv if not a.startswith("-")), None))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -22,8 +22,8 @@ def _add_video_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=None, help="output frame rate (default: the file's)")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the `track` and `run` subcommands."""
+def register_track(subparsers: argparse._SubParsersAction) -> None:
+    """Add the `track` subcommand."""
     t = subparsers.add_parser("track", help="video -> track bundle (keypoints, initial pose, camera)",
                               description="Track one person in a video (keypoints, initial pose, camera): "
                                           "writes the bundle, a contact sheet <out>.preview.png, and a summary.")
@@ -40,6 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--no-preview", action="store_true", help="do not write the contact sheet")
     t.set_defaults(func=_track)
 
+
+def register_run(subparsers: argparse._SubParsersAction) -> None:
+    """Add the `run` subcommand."""
     r = subparsers.add_parser("run", help="video or bundle -> motion.npz, GLB, BVH, report (track + fit + export)",
                               description="Track (for a video), fit and export: the pipeline the service's worker runs.")
     r.add_argument("input", type=Path, help="a video or a track bundle (.npz)")
