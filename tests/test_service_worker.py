@@ -27,8 +27,16 @@ from diffopt_core.io.motion import load_motion
 pytestmark = pytest.mark.service
 
 TINY = {"iters": {"warmup": 6, "guidance": 3, "finetune": 3}}
-# "default" is made long so that a job is surely still running when the test cancels it.
-OVERRIDES = json.dumps({"fast": TINY, "default": {"iters": {"warmup": 20000, "guidance": 3, "finetune": 3}}})
+# "default" is made so long that a job is surely still running when the test cancels or kills it; "best" is long
+# enough (seconds of warm-up) that a job seen early in its warm-up cannot finish before the kill lands, yet short
+# enough for its retry to run to the end.
+OVERRIDES = json.dumps({"fast": TINY, "default": {"iters": {"warmup": 20000, "guidance": 3, "finetune": 3}},
+                        "best": {"iters": {"warmup": 3000, "guidance": 3, "finetune": 3}}})
+
+
+def early_in_the_fit(job: dict) -> bool:
+    """The job is in its fit's warm-up and less than half way through the whole pipeline."""
+    return (job["stage"] or "").startswith("fit:warmup") and job["progress"] < 50.0
 
 
 class Worker:
@@ -129,7 +137,7 @@ def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
 def test_cancel_a_running_job(stack: tuple) -> None:
     settings, client, h, _, worker = stack
     job = submit(client, h, bundle_bytes(frames=16), preset="default", exports="npz")
-    wait_for(client, h, job["id"], {"running"}, 60, worker.log, lambda j: (j["stage"] or "").startswith("fit"))
+    wait_for(client, h, job["id"], {"running"}, 60, worker.log, early_in_the_fit)
     r = client.post(f"/v1/jobs/{job['id']}/cancel", headers=h)
     assert r.status_code == 202 and r.json()["status"] == "running"  # stops at its next check point
     done = wait_for(client, h, job["id"], {"canceled", "succeeded", "failed"}, 30, worker.log)
@@ -139,8 +147,8 @@ def test_cancel_a_running_job(stack: tuple) -> None:
 
 def test_sigkill_of_the_pool_process_retries_the_job(stack: tuple) -> None:
     settings, client, h, _, worker = stack
-    job = submit(client, h, bundle_bytes(frames=16), preset="fast", exports="npz")
-    wait_for(client, h, job["id"], {"running"}, 60, worker.log)
+    job = submit(client, h, bundle_bytes(frames=16), preset="best", exports="npz")
+    wait_for(client, h, job["id"], {"running"}, 60, worker.log, early_in_the_fit)
     with session_scope(settings.resolved_database_url) as s:
         pid = s.scalar(select(Job.worker_pid).where(Job.id == job["id"]))
     assert pid and pid != worker.proc.pid
@@ -153,7 +161,8 @@ def test_jobs_that_keep_killing_their_worker_fail_after_the_attempt_cap(stack: t
     settings, client, h, _, worker = stack
     job = submit(client, h, bundle_bytes(frames=16), preset="default", exports="npz")
     for attempt in (1, 2):
-        wait_for(client, h, job["id"], {"running"}, 60, worker.log, lambda j, a=attempt: j["attempts"] == a)
+        wait_for(client, h, job["id"], {"running"}, 60, worker.log,
+                 lambda j, a=attempt: j["attempts"] == a and early_in_the_fit(j))
         with session_scope(settings.resolved_database_url) as s:
             pid = s.scalar(select(Job.worker_pid).where(Job.id == job["id"]))
         os.kill(pid, signal.SIGKILL)
