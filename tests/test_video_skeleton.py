@@ -163,3 +163,26 @@ def test_box_iou() -> None:
     assert box_iou(a, a) == 1.0
     assert box_iou(a, np.array([20, 20, 30, 30.0])) == 0.0
     assert box_iou(a, np.array([5, 0, 15, 10.0])) == pytest.approx(50 / 150)
+
+
+def test_a_flat_foot_in_the_landmarks_gives_a_flat_foot_on_the_body(rest: np.ndarray) -> None:
+    """MediaPipe's heel and toe-tip landmarks lie on the sole; its ankle sits above and in front of the heel. A flat
+    sole must give the rest pose's foot pitch (toe joint 5.5 cm below the ankle), and a sole pitched toes-up by 20
+    degrees must pitch the foot bone up with it, whatever the ankle's offset from the heel."""
+    root = np.tile(FACING_CAMERA, (2, 1, 1))
+    joints, _ = _pose(rest, root, limb_deg=0.0)
+    lm = _landmarks(joints, root)
+    bone = rest[JOINT_INDEX["left_foot"]] - rest[JOINT_INDEX["left_ankle"]]
+    down = np.array([0.0, 1.0, 0.0])  # camera +Y; the body faces the camera, so its forward is camera -Z
+    soles = {0: np.array([0.0, 0.0, -1.0]), 1: np.array([0.0, -np.sin(np.radians(20)), -np.cos(np.radians(20))])}
+    for frame, sole in soles.items():
+        heel = lm[frame, MP_INDEX["left_ankle"]] + 0.07 * down + 0.06 * np.array([0.0, 0.0, 1.0])
+        lm[frame, MP_INDEX["left_heel"]] = heel
+        lm[frame, MP_INDEX["left_foot_index"]] = heel + 0.26 * sole
+    out = landmarks_to_canonical_joints(lm, rest)
+    foot = out[:, JOINT_INDEX["left_foot"]] - out[:, JOINT_INDEX["left_ankle"]]
+    assert foot[0] @ down == pytest.approx(-bone[1], abs=0.005)  # flat: the rest pose's drop below the ankle
+    rest_pitch = np.degrees(np.arctan2(-bone[1], np.hypot(bone[0], bone[2])))  # bone below the sole, degrees
+    pitch = np.degrees(np.arctan2(foot[1] @ down, -foot[1, 2]))
+    assert pitch == pytest.approx(rest_pitch - 20.0, abs=1.0)
+    assert np.linalg.norm(foot, axis=1) == pytest.approx(np.linalg.norm(bone), abs=1e-6)

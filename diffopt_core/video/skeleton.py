@@ -27,7 +27,6 @@ _DIRECT = {"left_hip": "left_hip", "right_hip": "right_hip", "left_knee": "left_
            "left_wrist": "left_wrist", "right_wrist": "right_wrist"}
 _LOWER = ("pelvis", "spine1")
 _UPPER = ("spine3", "neck", "left_collar", "right_collar")
-FOOT_FRACTION = 0.7
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -66,7 +65,8 @@ def landmarks_to_canonical_joints(world: np.ndarray, rest_joints: np.ndarray) ->
         out[:, _J[j_name]] = lm[:, _M[m_name]]
     for side in ("left", "right"):
         heel, toe = lm[:, _M[f"{side}_heel"]], lm[:, _M[f"{side}_foot_index"]]
-        out[:, _J[f"{side}_foot"]] = heel + FOOT_FRACTION * (toe - heel)
+        ankle = out[:, _J[f"{side}_ankle"]]
+        out[:, _J[f"{side}_foot"]] = ankle + foot_bone(toe - heel, out[:, _J[f"{side}_knee"]] - ankle, rest, side)
     out[:, _J["head"]] = 0.5 * (lm[:, _M["left_ear"]] + lm[:, _M["right_ear"]])
     hip_mid = 0.5 * (lm[:, _M["left_hip"]] + lm[:, _M["right_hip"]])
     sho_mid = 0.5 * (lm[:, _M["left_shoulder"]] + lm[:, _M["right_shoulder"]])
@@ -91,6 +91,19 @@ def landmarks_to_canonical_joints(world: np.ndarray, rest_joints: np.ndarray) ->
     upper = place("spine2", f_sho, r_sho, sho_mid, r_sho_mid)
     out[:, _J["spine2"]] = 0.5 * (lower + upper)
     return out
+
+
+def foot_bone(sole: np.ndarray, shin: np.ndarray, rest_joints: np.ndarray, side: str) -> np.ndarray:
+    """(T, 3) heel-to-toe and ankle-to-knee vectors -> (T, 3) ankle-to-foot bones.
+
+    In the rest pose the bone is h along the (flat) sole direction and v along up; the same h and v are laid
+    along the observed sole and the part of the shin orthogonal to it, so the foot's pitch is the sole's.
+    """
+    bone = rest_joints[_J[f"{side}_foot"]] - rest_joints[_J[f"{side}_ankle"]]
+    h, v = float(np.hypot(bone[0], bone[2])), float(bone[1])
+    s = _normalize(sole)
+    u = _normalize(shin - (shin * s).sum(-1, keepdims=True) * s)
+    return h * s + v * u
 
 
 def fill_missing(values: np.ndarray, present: np.ndarray) -> np.ndarray:
