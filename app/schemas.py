@@ -17,7 +17,7 @@ JOB_EXAMPLE = {
     "id": "3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c", "status": "running", "stage": "fit:guidance", "progress": 42.5,
     "frames": 180, "queue_position": None, "attempts": 1,
     "options": {"body_model": "anny-canonical-22", "preset": "default", "fps": None, "trim_start_s": None,
-                "trim_end_s": None, "exports": ["npz", "glb", "bvh", "report", "previews"]},
+                "trim_end_s": None, "exports": ["npz", "glb", "bvh", "report", "previews"], "foot_lock": "auto"},
     "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
               "info": {"frames": 178, "fps": 23.976, "width": 960, "height": 540, "rotation": 0}},
     "error": None, "created_at": "2026-12-16T17:00:00Z", "started_at": "2026-12-16T17:00:02Z",
@@ -45,6 +45,8 @@ class JobOptions(BaseModel):
     """End of the part to process, seconds from the start."""
     exports: list[Literal["npz", "glb", "bvh", "report", "previews"]] = Field(default_factory=lambda: list(EXPORTS))
     """Artifacts to produce; `npz` (motion.npz) is always produced."""
+    foot_lock: Literal["off", "auto", "strict"] = "auto"
+    """Foot contacts from the body odometer in the fit (recorded in report.json)."""
 
     @field_validator("exports", mode="before")
     @classmethod

@@ -49,6 +49,8 @@ class PipelineOptions:
     """Artifacts to write; motion.npz is always written."""
     threads: int = 2
     """torch intra-op threads of the fit."""
+    foot_lock: str = "auto"
+    """Foot contacts in the fit: off, auto or strict (`FitConfig.foot_lock`)."""
     fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     """Nested FitConfig overrides passed to `fit_preset` (e.g. {"iters": {"warmup": 10}})."""
 
@@ -141,7 +143,8 @@ def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[Pi
 
 def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = PipelineOptions(),
                  on_progress: Callable[[PipelineProgress], None] | None = None,
-                 should_cancel: Callable[[], bool] | None = None) -> list[ArtifactFile]:
+                 should_cancel: Callable[[], bool] | None = None,
+                 on_report: Callable[[dict], None] | None = None) -> list[ArtifactFile]:
     """Run one job; returns the artifacts written into `out_dir` (motion.npz first).
 
     Raises DiffoptError subclasses for bad input (BundleError, VideoError, ConfigError) and CancelledError when
@@ -165,13 +168,16 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
             on_progress(dataclasses.replace(p, fraction=lo + (hi - lo) * min(max(p.fraction, 0.0), 1.0)))
 
     bundle, kind = _load_input(Path(input_path), options, report, cancel)
-    config = fit_preset(options.preset, threads=options.threads, **options.fit_overrides)
+    config = fit_preset(options.preset, threads=options.threads, **{"foot_lock": options.foot_lock,
+                                                                     **options.fit_overrides})
     frames = bundle.num_frames
     result = fit(bundle, config, prior=load_default_prior(),
                  on_progress=lambda p: report(PipelineProgress(f"fit:{p.stage}", p.fraction, p.step, p.total,
                                                                frames)),
                  should_cancel=cancel, body=body)
     motion = result.motion
+    if on_report is not None:
+        on_report(result.report)
     artifacts = [_atomic(out_dir, "motion.npz", lambda p: save_motion(motion, p))]
     wanted = [e for e in EXPORTS if e in options.exports and e != "npz"]
     for i, export in enumerate(wanted):

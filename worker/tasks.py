@@ -72,6 +72,7 @@ def _options(raw: dict, settings: Settings) -> PipelineOptions:
     return PipelineOptions(preset=raw.get("preset", "default"), body_model=raw.get("body_model", "anny-canonical-22"),
                            fps=raw.get("fps"), trim_start_s=raw.get("trim_start_s"), trim_end_s=raw.get("trim_end_s"),
                            exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads,
+                           foot_lock=raw.get("foot_lock", "auto"),
                            fit_overrides=settings.fit_overrides_for(raw.get("preset", "default")))
 
 

@@ -53,6 +53,8 @@ UPLOAD_BODY = {
                 "trim_end_s": {"type": "number", "exclusiveMinimum": 0},
                 "exports": {"type": "string", "description": f"comma-separated subset of {', '.join(EXPORTS)}",
                             "example": "npz,glb,bvh"},
+                "foot_lock": {"type": "string", "enum": ["off", "auto", "strict"], "default": "auto",
+                              "description": "foot contacts from the body odometer in the fit"},
                 "options": {"type": "string", "description": "the same options as one JSON object",
                             "example": '{"preset": "fast", "exports": ["npz", "glb"]}'},
             }},

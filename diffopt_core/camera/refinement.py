@@ -14,9 +14,14 @@ from diffopt_core.geometry.rotations import rot6d_to_rotmat, rotmat_to_rot6d
 
 
 class CameraRefinement(nn.Module):
-    def __init__(self, R_in: Tensor, t_in: Tensor, intrinsics: Tensor, init_scale: float = 1.0) -> None:
+    def __init__(self, R_in: Tensor, t_in: Tensor, intrinsics: Tensor, init_scale: float = 1.0,
+                 trust: Tensor | None = None, static: bool = False) -> None:
+        """`trust` (T,) weights the pull of b_t towards zero per frame (where the input translation is not trusted,
+        only its roughness is penalised); `static` keeps every camera centre where the input put it (a tripod,
+        perhaps panning): the rotation and focal length are still refined."""
         super().__init__()
         T = R_in.shape[0]
+        self.register_buffer("trust", torch.ones(T) if trust is None else trust.float())
         self.register_buffer("r6_in", rotmat_to_rot6d(R_in).float())
         self.register_buffer("t_in", t_in.float())
         self.register_buffer("K_in", intrinsics.float())
@@ -24,11 +29,18 @@ class CameraRefinement(nn.Module):
         self.log_s_t = nn.Parameter(torch.tensor(float(torch.log(torch.tensor(init_scale)))))
         self.b_t = nn.Parameter(torch.zeros(T, 3))
         self.log_s_f = nn.Parameter(torch.zeros(()))
+        self.static = static
+        self.register_buffer("centre_in", -(R_in.transpose(1, 2) @ t_in[..., None])[..., 0].float())
+        if static:
+            for p in (self.b_t, self.log_s_t):
+                p.requires_grad_(False)
 
     def rotation(self) -> Tensor:
         return rot6d_to_rotmat(self.r6_in + self.b_R)
 
     def translation(self) -> Tensor:
+        if self.static:
+            return -(self.rotation() @ self.centre_in[..., None])[..., 0]
         return self.t_in * torch.exp(self.log_s_t) + self.b_t
 
     def intrinsics(self) -> Tensor:
@@ -46,7 +58,7 @@ class CameraRefinement(nn.Module):
 
     def regularizer(self) -> Tensor:
         """Magnitude and second-difference roughness of the per-frame biases (b_t in metres)."""
-        mag = self.b_R.pow(2).sum(-1).mean() + self.b_t.pow(2).sum(-1).mean()
+        mag = self.b_R.pow(2).sum(-1).mean() + (self.trust * self.b_t.pow(2).sum(-1)).mean()
         if self.b_R.shape[0] < 3:
             return mag
         rough = (self.b_R[2:] - 2 * self.b_R[1:-1] + self.b_R[:-2]).pow(2).sum(-1).mean()

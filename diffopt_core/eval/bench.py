@@ -23,18 +23,22 @@ from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.eval.score import nan_metrics, score_motion, truth_vertices
 from diffopt_core.fit import FitConfig, fit, fit_preset, initial_motion
+from diffopt_core.odometer import load_default_odometer
 from diffopt_core.prior.interface import MotionPrior
 
 METHODS: dict[str, dict[str, object] | None] = {
     "init": None,
+    "init-body": None,
     "diffopt": {},
     "learnable-params": {"motion_representation": "tensors"},
     "single-stage": {"single_stage": True},
     "no-warmup": {"skip_warmup": True},
     "no-mdm": {"use_prior": False},
     "no-finetune": {"skip_finetune": True},
+    "no-contact": {"foot_lock": "off"},
 }
-"""Method name -> FitConfig overrides (None: no optimisation, the init baseline)."""
+"""Method name -> FitConfig overrides (None: no optimisation: `init` is the heuristic start the bundle's poses give,
+unchanged so that "better than the input" keeps one meaning; `init-body` is the body-odometer start)."""
 PROTOCOLS = ("trimmed", "untrimmed")
 
 
@@ -154,7 +158,8 @@ def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior |
                 try:
                     fc = fit_config_for(method, cfg, seed)
                     if METHODS[method] is None:
-                        motion = initial_motion(scn.bundle, fc)
+                        odometer = load_default_odometer() if method == "init-body" else None
+                        motion = initial_motion(scn.bundle, fc, odometer=odometer)
                     else:
                         motion = fit(scn.bundle, fc, prior).motion
                     rec.prior_used = bool(motion.prior_used)

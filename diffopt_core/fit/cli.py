@@ -33,6 +33,8 @@ def build_config(args: argparse.Namespace):
         data["seed"] = args.seed
     if args.no_prior:
         data["use_prior"] = False
+    if args.foot_lock is not None:
+        data["foot_lock"] = args.foot_lock
     return config_from_dict(data)
 
 
@@ -82,6 +84,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--iters", type=int, nargs=3, metavar=("WARMUP", "GUIDANCE", "FINETUNE"))
     p.add_argument("--seed", type=int)
     p.add_argument("--no-prior", action="store_true", help="switch the diffusion prior's SDS term off")
+    p.add_argument("--foot-lock", default=None, choices=("off", "auto", "strict"),
+                   help="foot contacts from the body odometer in stages 2-3 (default auto)")
     p.add_argument("--body", default=None, metavar="NAME|PATH",
                    help="body model: an installed name (`diffopt body list`) or an asset .npz; default the shipped one")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

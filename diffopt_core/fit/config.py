@@ -12,6 +12,12 @@ from typing import Literal
 
 from diffopt_core.errors import ConfigError
 from diffopt_core.field.motion_field import FieldConfig
+from diffopt_core.fit.body_path import BodyPathConfig
+
+FOOT_LOCK_MODES = ("off", "auto", "strict")
+STRICT_FACTOR = 10.0
+"""`foot_lock="strict"` multiplies the contact weights by this and locks every frame the odometer calls more
+likely planted than not."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +46,14 @@ class LossWeights:
     """Size and roughness of the per-frame camera biases."""
     smooth_trans: float = 0.0
     """Optional root acceleration penalty (off: the paper has none)."""
+    contact_velocity: float = 0.1
+    """Contact-weighted squared world speed of the foot points (m^2/s^2), stages 2 and 3 (foot lock)."""
+    contact_height: float = 10.0
+    """Contact-weighted squared height of the foot points above their planted height on the floor (m^2)."""
+    floor_penetration: float = 10.0
+    """Squared depth of any foot point below its planted height (m^2)."""
+    heading_velocity: float = 0.0
+    """Pelvis velocity in the heading frame against the odometer's (m^2/s^2), stages 2 and 3."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +91,12 @@ class FitConfig:
     """Ridge strength of that solve, relative to the mean feature energy (larger = smoother start)."""
     threads: int = 2
     """torch intra-op threads."""
+    start: Literal["heuristic", "body"] = "body"
+    """"body": the path from the body odometer fused with the trusted camera (`fit.body_path`); "heuristic": the
+    camera-based start (the benchmark's `init`). Without an installed odometer "body" falls back, with a warning."""
+    path: BodyPathConfig = dataclasses.field(default_factory=BodyPathConfig)
+    foot_lock: Literal["off", "auto", "strict"] = "auto"
+    """Contact terms in stages 2-3 (needs the odometer's contacts): off, auto (weights as configured) or strict."""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -115,6 +135,10 @@ def fit_preset(name: str = "default", **overrides) -> FitConfig:
             raise ConfigError(f"iters.{stage} = {n!r}; expected an integer in 0..100000")
     if cfg.motion_representation not in ("field", "tensors"):
         raise ConfigError(f"motion_representation = {cfg.motion_representation!r}; expected 'field' or 'tensors'")
+    if cfg.foot_lock not in FOOT_LOCK_MODES:
+        raise ConfigError(f"foot_lock = {cfg.foot_lock!r}; expected one of {', '.join(FOOT_LOCK_MODES)}")
+    if cfg.start not in ("heuristic", "body"):
+        raise ConfigError(f"start = {cfg.start!r}; expected 'heuristic' or 'body'")
     if cfg.lr_field <= 0 or cfg.lr_camera <= 0:
         raise ConfigError("learning rates must be positive")
     return cfg

@@ -10,6 +10,11 @@
    direction (pelvis to spine3) of the initial poses; the world is rotated
    so that it is +Y, the first frame's heading becomes +Z and the first pelvis, projected to the floor (5th
    percentile of foot height), becomes the origin.
+
+With a body odometer (`start="body"`, the fit's default) steps 2 and the path change (`fit.body_path`): the scale
+is the one under which the trusted camera moves the person as the body's own velocity says, the path fuses the
+camera-based positions with the body's velocity (the body alone where the camera's translation is not trusted),
+the camera centre comes from the person there, and the floor is where the predicted contacts stand.
 """
 
 from __future__ import annotations
@@ -20,13 +25,16 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from diffopt_core.body.canonical import JOINT_INDEX
+from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
 from diffopt_core.body.ik import rotation_between
 from diffopt_core.body.model import CanonicalBody
+from diffopt_core.fit.body_path import (BodyPathConfig, body_scale, camera_from_person, consistency_trust, fuse_path,
+                                        mean_speed)
 from diffopt_core.geometry.rotations import heading_angle, yaw_rotmat
 from diffopt_core.io.bundle import TrackBundle
 
 MIN_KEYPOINTS = 4
+MISSING_WARN_SHARE = 0.10
 MIN_DEPTH_M = 0.3
 GROUND_MIN_EXTENT_M = 1.0
 GROUND_MAX_TILT_DEG = 25.0
@@ -50,6 +58,12 @@ class FitStart:
     slam_scale: float
     up_in_bundle: Tensor  # (3,) the estimated up direction in the bundle's world
     warnings: list[str]
+    contacts: Tensor | None = None  # (T, 4) odometer contact probabilities of the foot points
+    velocity_heading: Tensor | None = None  # (T, 2) odometer pelvis velocity in the heading frame, m/s
+    cam_trust: Tensor | None = None  # (T,) trust of the input camera translation (1 = SLAM as given)
+    cam_static: bool = False
+    path_source: str = "camera"  # "camera" (heuristic), "fused" or "body" (no trusted camera translation)
+    scale_source: str = "stance-foot"
 
 
 def subject_shape(bundle: TrackBundle, body: CanonicalBody) -> tuple[Tensor, Tensor]:
@@ -161,7 +175,9 @@ def ground_normal(feet_world: Tensor, torso_up: Tensor) -> Tensor:
     return normal
 
 
-def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
+def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # noqa: ANN001 (BodyOdometer)
+                  path: BodyPathConfig = BodyPathConfig()) -> FitStart:
+    """The fit's start; the heuristic one (today's `init`) without an odometer, the body-path one with it."""
     warnings: list[str] = []
     f64 = torch.float64
     shape, rest = subject_shape(bundle, body)
@@ -177,6 +193,10 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
 
     joints_c, G_c = body.forward_kinematics(theta_cam, torch.zeros(T, 3, dtype=f64), rest)
     kp3d = body.coco_keypoints(joints_c, G_c, shape if bundle.body_shape is not None else None)
+    seen = (kp[..., 2] > 0).sum(1) >= MIN_KEYPOINTS
+    if float((~seen).double().mean()) > MISSING_WARN_SHARE:
+        warnings.append(f"the person is missing (fewer than {MIN_KEYPOINTS} keypoints) on "
+                        f"{100 * float((~seen).double().mean()):.0f}% of frames (over {100 * MISSING_WARN_SHARE:.0f}%)")
     if bundle.init_root_cam is not None:
         p_cam = torch.as_tensor(bundle.init_root_cam, dtype=f64)
     else:
@@ -198,14 +218,28 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
     toes = joints_c[:, feet] + p_cam[:, None]
     feet_rel = smooth_in_time((Rt[:, None] @ toes[..., None])[..., 0], bundle.fps, SCALE_SMOOTHING_S)
     s = stance_foot_scale(feet_rel, smooth_in_time(C, bundle.fps, SCALE_SMOOTHING_S))
-    p_w1 = a + s * C
     up = ground_normal(feet_rel + s * C[:, None], up)
     A = rotation_between(up, torch.tensor([0.0, 1.0, 0.0], dtype=f64))
     yaw = heading_angle(A @ G_w1[0, 0])
     M = yaw_rotmat(-yaw) @ A
+    trust = torch.ones(T, dtype=f64) if bundle.cam_trust is None else torch.as_tensor(bundle.cam_trust, dtype=f64)
+    if bundle.cam_static:
+        trust = torch.ones(T, dtype=f64)
+    extra: dict = {"cam_trust": trust, "cam_static": bool(bundle.cam_static)}
+    if odometer is None:
+        p_w1 = a + s * C
+        C_metric = s * C
+        contacts = None
+    else:
+        joints_rel = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0]
+        odo = odometer.predict(joints_rel, bundle.fps)
+        contacts = odo.contact.double()
+        extra["velocity_heading"] = odo.velocity_heading.double()
+        p_w1, C_metric, s, info = _body_path(a, C, s, M, odo.velocity_world.double(), trust, bundle.fps, path)
+        warnings.extend(info.pop("warnings"))
+        extra.update(info)
     joints_w1 = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0] + (M @ p_w1[..., None])[..., 0][:, None]
-    feet = joints_w1[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
-    floor = float(torch.quantile(feet.reshape(-1), 0.05)) - float(rest[JOINT_INDEX["left_foot"], 1])
+    floor = _floor_height(joints_w1, rest, contacts)
     origin = (M @ p_w1[0])
     origin = torch.stack((origin[0], torch.tensor(floor, dtype=f64), origin[2]))
 
@@ -213,9 +247,61 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody) -> FitStart:
     theta = theta_cam.clone()
     theta[:, 0] = M @ G_w1[:, 0]
     cam_R = R @ M.T
-    cam_t = s * t + (cam_R @ origin)
+    cam_t = -(R @ C_metric[..., None])[..., 0] + (cam_R @ origin)
     return FitStart(rest_joints=rest, shape=shape, theta_init=theta, x_init=x_init, cam_R=cam_R, cam_t=cam_t,
-                    cam_K=K, keypoints=kp, slam_scale=s, up_in_bundle=up, warnings=warnings)
+                    cam_K=K, keypoints=kp, slam_scale=s, up_in_bundle=up, warnings=warnings, contacts=contacts,
+                    **extra)
+
+
+def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Tensor, trust: Tensor, fps: float,
+               cfg: BodyPathConfig) -> tuple[Tensor, Tensor, float, dict]:
+    """Person path and metric camera centres in the SLAM world (see `fit.body_path`)."""
+    to_np = lambda x: x.numpy()  # noqa: E731
+    rel_M = to_np((M @ a[..., None])[..., 0])
+    C_M = to_np((M @ C[..., None])[..., 0])
+    v, w = to_np(v_world), to_np(trust)
+    checked = consistency_trust(rel_M, C_M, v, fps, cfg)
+    w = np.minimum(w, checked)
+    notes: list[str] = []
+    s_body = body_scale(rel_M, C_M, v, w, fps, cfg) if cfg.scale != "stance-foot" else None
+    if cfg.scale == "auto" and s_body is not None:
+        body_speed = mean_speed(np.cumsum(v / fps, axis=0), fps, cfg.scale_window_s)
+        stance_speed = mean_speed(rel_M + stance_scale * C_M, fps, cfg.scale_window_s)
+        if body_speed > cfg.check_speed_ms and stance_speed < cfg.walk_in_place_ratio * body_speed:
+            notes.append(f"under the stance-foot SLAM scale ({stance_scale:.3g}) the person would move at "
+                         f"{stance_speed:.2f} m/s while the body says {body_speed:.2f} m/s: the scale comes from the "
+                         f"body instead ({s_body:.3g})")
+        else:
+            s_body = None
+    s = stance_scale if s_body is None else s_body
+    path = fuse_path(rel_M + s * C_M, v, w, fps, cfg)
+    cam = camera_from_person(path, rel_M, s * C_M, w, fps, cfg)
+    back = lambda x: (M.T @ torch.from_numpy(x)[..., None])[..., 0]  # noqa: E731
+    untrusted = float((w < 0.5).mean())
+    info: dict = {"scale_source": "stance-foot" if s_body is None else "body",
+                  "path_source": "body" if untrusted > 0.99 else "fused", "cam_trust": torch.from_numpy(w),
+                  "warnings": notes}
+    inconsistent = float((checked < 0.5).mean())
+    if inconsistent > 0:
+        info["warnings"].append(
+            f"camera translation degenerate on {100 * inconsistent:.0f}% of frames: no scale of it explains how the "
+            "body travels there (e.g. a follow shot read as a pan)")
+    if untrusted > 0:
+        info["warnings"].append(
+            f"camera translation not trusted on {100 * untrusted:.0f}% of frames (the odometry fitted a rotation "
+            "only, had little parallax or few tracks): there the path comes from the body odometer and the camera's "
+            "translation from the person")
+    return back(path), back(cam), s, info
+
+
+def _floor_height(joints_w: Tensor, rest: Tensor, contacts: Tensor | None) -> float:
+    """Floor height in the aligned world: where the predicted contacts stand (their points at their rest height
+    above the sole), else the 5th percentile of the toe joints minus the toes' rest height."""
+    if contacts is not None and float((contacts > 0.5).sum()) >= 4:
+        h = joints_w[:, list(FOOT_JOINTS), 1] - rest[list(FOOT_JOINTS), 1]
+        return float(torch.median(h[contacts > 0.5]))
+    feet = joints_w[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
+    return float(torch.quantile(feet.reshape(-1), 0.05)) - float(rest[JOINT_INDEX["left_foot"], 1])
 
 
 def raise_no_person() -> None:

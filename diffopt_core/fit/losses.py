@@ -54,3 +54,33 @@ def root_acceleration(trans: Tensor) -> Tensor:
     if trans.shape[0] < 3:
         return trans.new_zeros(())
     return (trans[2:] - 2 * trans[1:-1] + trans[:-2]).pow(2).sum(-1).mean()
+
+
+def foot_contact_terms(feet: Tensor, contact: Tensor, planted_height: Tensor, fps: float) -> dict[str, Tensor]:
+    """Foot lock: feet (T, 4, 3) world foot points, contact (T, 4) weights in [0, 1], planted_height (4,) each
+    point's height when flat on the floor (y = 0).
+
+    contact_vel: contact-weighted squared world speed (m^2/s^2), with a step's weight the smaller of its two frames';
+    contact_height: contact-weighted squared height above the planted height (m^2);
+    floor: mean squared depth below the planted height, every frame (m^2).
+    """
+    height = feet[..., 1] - planted_height
+    terms = {"floor": torch.relu(-height).pow(2).mean()}
+    if feet.shape[0] >= 2:
+        w = torch.minimum(contact[1:], contact[:-1])
+        speed2 = ((feet[1:] - feet[:-1]) * fps).pow(2).sum(-1)
+        terms["contact_vel"] = (w * speed2).sum() / w.sum().clamp_min(1.0)
+    terms["contact_height"] = (contact * height.pow(2)).sum() / contact.sum().clamp_min(1.0)
+    return terms
+
+
+def heading_velocity_term(joints: Tensor, target: Tensor, fps: float) -> Tensor:
+    """Squared difference (m^2/s^2) between the pelvis's planar velocity in the body's heading frame and `target`
+    (T, 2), the odometer's: it ties the direction of travel to the way the body faces, and the speed to the gait."""
+    from diffopt_core.prior.features import heading_vectors, rotate_to_heading
+
+    if joints.shape[0] < 2:
+        return joints.new_zeros(())
+    sc = heading_vectors(joints)[:-1]
+    v = rotate_to_heading((joints[1:, 0] - joints[:-1, 0]) * fps, sc)[:, [0, 2]]
+    return (v - 0.5 * (target[1:] + target[:-1])).pow(2).sum(-1).mean()

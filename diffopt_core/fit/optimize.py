@@ -18,15 +18,16 @@ import torch
 from torch import Tensor
 
 from diffopt_core import __version__
-from diffopt_core.body.canonical import JOINT_INDEX
+from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
 from diffopt_core.body.model import CanonicalBody, load_body
 from diffopt_core.camera.pinhole import project_points
 from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
-from diffopt_core.fit.config import FitConfig, fit_preset
+from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
 from diffopt_core.fit.init import FitStart, prepare_start
-from diffopt_core.fit.losses import geman_mcclure_2d, keypoint_scale, root_acceleration, warmup_terms
+from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
+                                     root_acceleration, warmup_terms)
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
 from diffopt_core.io.bundle import TrackBundle
 from diffopt_core.io.motion import MotionData
@@ -70,6 +71,8 @@ class _Problem:
     x_cam: Tensor
     shape: Tensor | None
     image_size: tuple[int, int]
+    contacts: Tensor | None = None
+    """(T, 4) foot-lock weights, None when the foot lock is off or no odometer ran."""
 
     def sample(self) -> tuple[MotionSample, Tensor, Tensor]:
         s = self.motion()
@@ -94,9 +97,14 @@ class _Problem:
     def sds(self, joints: Tensor) -> Tensor:
         return self.prior.sds_loss(joints, self.fps, self.generator)
 
+    def contact(self, joints: Tensor) -> dict[str, Tensor]:
+        return foot_contact_terms(joints[:, list(FOOT_JOINTS)], self.contacts, self.rest[list(FOOT_JOINTS), 1],
+                                  self.fps)
 
-def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None, body: CanonicalBody) -> _Problem:
-    start = prepare_start(bundle, body)
+
+def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None, body: CanonicalBody,
+           odometer) -> _Problem:  # noqa: ANN001 (BodyOdometer | None)
+    start = prepare_start(bundle, body, odometer if cfg.start == "body" else None, cfg.path)
     T = bundle.num_frames
     offset = start.x_init.mean(0).float()
     if cfg.motion_representation == "tensors":
@@ -107,14 +115,18 @@ def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None, body:
         theta = start.theta_init.float()
         motion.initialise_to(rotmat_to_rot6d(theta[:, 1:]), rotmat_to_rot6d(theta[:, 0]), start.x_init.float(),
                              cfg.closed_form_ridge)
-    camera = CameraRefinement(start.cam_R, start.cam_t, start.cam_K)
+    camera = CameraRefinement(start.cam_R, start.cam_t, start.cam_K, trust=start.cam_trust, static=start.cam_static)
     kp = start.keypoints.float()
+    contacts = None
+    if start.contacts is not None and cfg.foot_lock != "off":
+        contacts = (start.contacts > 0.5).float() if cfg.foot_lock == "strict" else start.contacts.float()
     return _Problem(
         cfg=cfg, body=body, start=start, motion=motion, camera=camera, prior=prior, fps=bundle.fps,
         generator=torch.Generator().manual_seed(cfg.seed), rest=start.rest_joints.float(),
         theta_init=start.theta_init.float(), x_init=start.x_init.float(), keypoints=kp,
         kp_scale=keypoint_scale(kp, cfg.person_box_px), **_camera_frame_targets(start),
         shape=start.shape.float() if bundle.body_shape is not None else None, image_size=bundle.image_size,
+        contacts=contacts,
     )
 
 
@@ -178,30 +190,45 @@ def _human_terms(p: _Problem, with_2d: bool, with_warmup_all: bool, use_sds: boo
         terms["cam_reg"] = p.camera.regularizer()
     if p.cfg.weights.smooth_trans > 0:
         terms["smooth"] = root_acceleration(s.root_trans)
+    if p.contacts is not None:
+        terms.update(p.contact(joints))
+    if p.cfg.weights.heading_velocity > 0 and p.start.velocity_heading is not None:
+        terms["heading_vel"] = heading_velocity_term(joints, p.start.velocity_heading.float(), p.fps)
     return terms
 
 
 def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior | None = None,
         on_progress: Callable[[Progress], None] | None = None,
-        should_cancel: Callable[[], bool] | None = None, body: CanonicalBody | None = None) -> FitResult:
+        should_cancel: Callable[[], bool] | None = None, body: CanonicalBody | None = None,
+        odometer=None) -> FitResult:  # noqa: ANN001 (BodyOdometer | None)
     """Recover the global motion of `bundle` on `body` (default: the shipped canonical body).
 
+    `odometer` (default: the shipped one) gives the body path and the foot contacts when `config.start` is "body".
     Same config (seed) and inputs give the same result.
     """
+    from diffopt_core.odometer import load_default_odometer
+
     cfg = config or fit_preset()
     body = body or load_body()
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     t_start = time.perf_counter()
-    p = _build(bundle, cfg, prior, body)
+    if cfg.start == "body" and odometer is None:
+        odometer = load_default_odometer()
+    p = _build(bundle, cfg, prior, body, odometer)
     use_sds = cfg.use_prior and prior is not None
     warnings = list(p.start.warnings)
+    if cfg.start == "body" and odometer is None:
+        warnings.append("body odometer not installed: the path starts from the camera alone and the foot lock is off")
     if not use_sds:
         why = "disabled by configuration" if not cfg.use_prior else "no trained prior is available"
         warnings.append(f"motion prior OFF ({why}): stages 2 and 3 ran without the SDS term L_Diff")
     W = cfg.weights
     weights = {"pose": W.warmup_pose, "orient": W.warmup_orient, "trans": W.warmup_trans, "sds": W.sds,
                "kp2d": W.keypoints_2d, "cam_reg": W.camera_reg, "smooth": W.smooth_trans}
+    lock = STRICT_FACTOR if cfg.foot_lock == "strict" else 1.0
+    weights.update(contact_vel=lock * W.contact_velocity, contact_height=lock * W.contact_height,
+                   floor=lock * W.floor_penetration, heading_vel=W.heading_velocity)
     it = cfg.iters
     human_opt = torch.optim.Adam(p.motion.parameters(), lr=cfg.lr_field)
     camera_groups = [{"params": [p.camera.b_R, p.camera.b_t], "lr": cfg.lr_camera},
@@ -233,7 +260,14 @@ def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior
         runner.run("guidance", guide, guidance_step)
         runner.run("finetune", tune, lambda: _step(all_opt, _human_terms(p, True, True, use_sds), weights))
     motion = _to_motion(p, cfg, use_sds)
+    st = p.start
     report = {
+        "start": {"kind": cfg.start if odometer is not None else "heuristic", "path_source": st.path_source,
+                  "scale_source": st.scale_source, "camera_static": st.cam_static,
+                  "camera_trust_mean": float(st.cam_trust.mean()) if st.cam_trust is not None else 1.0,
+                  "contact_share": (float((st.contacts > 0.5).any(1).double().mean())
+                                    if st.contacts is not None else None)},
+        "foot_lock": cfg.foot_lock if p.contacts is not None else "off",
         "software_version": __version__, "frames": bundle.num_frames, "fps": bundle.fps,
         "prior": {"used": use_sds, "name": getattr(prior, "name", None) if use_sds else None},
         "body": {"name": body.name, "rest_pose": body.rest_pose, "licence": body.licence,
@@ -255,18 +289,25 @@ def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
         rest = p.start.rest_joints
         joints, _ = p.body.forward_kinematics(R, trans, rest)
         cam_R, cam_t, K = p.camera.rotation().double(), p.camera.translation().double(), p.camera.intrinsics().double()
+    contacts = None if p.start.contacts is None else p.start.contacts.numpy()
     return recentre(MotionData(
         fps=p.fps, local_rotmats=R.numpy(), root_trans=trans.numpy(), rest_joints=rest.numpy(),
         joints_world=joints.numpy(), cam_R=cam_R.numpy(), cam_t=cam_t.numpy(), cam_intrinsics=K.numpy(),
         image_size=np.asarray(p.image_size, dtype=np.int64), body_model=p.body.name, body_shape=p.start.shape.numpy(),
         prior_used=prior_used, config_json=cfg.to_json(), software_version=__version__,
-    ))
+    ), contacts)
 
 
-def recentre(m: MotionData) -> MotionData:
-    """Origin at the first frame's pelvis on the floor (5th percentile of the toe joints, minus their rest height)."""
-    feet = m.joints_world[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
-    floor = float(np.quantile(feet, 0.05)) - float(m.rest_joints[JOINT_INDEX["left_foot"], 1])
+def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
+    """Origin at the first frame's pelvis on the floor: where the `contacts` (T, 4) stand when given (their points
+    at their rest height), else the 5th percentile of the toe joints minus their rest height."""
+    planted = contacts is not None and int((contacts > 0.5).sum()) >= 4
+    if planted:
+        h = m.joints_world[:, list(FOOT_JOINTS), 1] - m.rest_joints[list(FOOT_JOINTS), 1]
+        floor = float(np.median(h[contacts > 0.5]))
+    else:
+        feet = m.joints_world[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
+        floor = float(np.quantile(feet, 0.05)) - float(m.rest_joints[JOINT_INDEX["left_foot"], 1])
     d = np.array([m.root_trans[0, 0], floor, m.root_trans[0, 2]])
     m.root_trans = m.root_trans - d
     m.joints_world = m.joints_world - d

@@ -43,6 +43,12 @@ class TrackBundle:
     """What `init_local_rotmats` are relative to: "a-pose" (the shipped body's rest pose; what an untagged bundle
     means), "smpl-t-pose" (SMPL's) or "body" (the rest pose of whichever body the fit uses)."""
     bbox: np.ndarray | None = None
+    cam_trust: np.ndarray | None = None
+    """(T,) how far the camera *translation* of each frame can be trusted, 0..1 (1 where absent: a SLAM camera).
+    The fit takes the camera's translation from the person where it is low (docs/bundle.md)."""
+    cam_static: bool = False
+    """The camera did not translate (a tripod, perhaps panning a little): the fit keeps every camera centre where
+    the input put it and refines only rotation and focal length."""
     source: str = ""
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -59,12 +65,14 @@ class TrackBundle:
             "cam_R": self.cam_R, "cam_t": self.cam_t, "cam_intrinsics": self.cam_intrinsics,
             "source": np.str_(self.source),
         }
-        for key in ("body_shape", "init_root_cam", "bbox"):
+        for key in ("body_shape", "init_root_cam", "bbox", "cam_trust"):
             if getattr(self, key) is not None:
                 out[key] = np.asarray(getattr(self, key))
         if self.height_m is not None:
             out["height_m"] = np.float64(self.height_m)
         out["init_rest_pose"] = np.str_(self.init_rest_pose)
+        if self.cam_static:
+            out["cam_static"] = np.bool_(True)
         return out
 
 
@@ -227,6 +235,17 @@ def _optional_fields(arrays: Mapping[str, np.ndarray], T: int, problems: list[st
         if not 0.5 <= h <= 2.5:
             problems.append(f"'height_m' is {h}, expected 0.5..2.5 m")
         out["height_m"] = h
+    if "cam_trust" in arrays:
+        w = _as_float("cam_trust", arrays, problems)
+        if w is not None and (w.shape != (T,) or not np.isfinite(w).all() or (w < 0).any() or (w > 1).any()):
+            problems.append(f"'cam_trust' must be (T,) = ({T},) values in [0, 1], got shape {w.shape}")
+        out["cam_trust"] = w
+    if "cam_static" in arrays:
+        flag = np.asarray(arrays["cam_static"])
+        if flag.shape != () or flag.dtype.kind not in "biu":
+            problems.append(f"'cam_static' must be a single boolean, got dtype {flag.dtype} shape {flag.shape}")
+        else:
+            out["cam_static"] = bool(flag)
     for name, spec in (("init_root_cam", (T, 3)), ("bbox", (T, 4))):
         if name in arrays:
             a = _as_float(name, arrays, problems)

@@ -52,6 +52,8 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--preset", default="default", choices=("fast", "default", "best"), help="fit preset")
     r.add_argument("--threads", type=int, default=2, help="torch threads for the fit")
     r.add_argument("--exports", default=None, help="comma-separated subset of npz,glb,bvh,report,previews")
+    r.add_argument("--foot-lock", default="auto", choices=("off", "auto", "strict"),
+                   help="foot contacts from the body odometer in the fit (default auto)")
     r.add_argument("--body", default=BODY_MODEL_NAME, metavar="NAME",
                    help="body model: the shipped one or a name installed by `diffopt body import-smpl`")
     r.set_defaults(func=_run)
@@ -98,7 +100,8 @@ def _run(args: argparse.Namespace) -> int:
 
     exports = EXPORTS if args.exports is None else tuple(e.strip() for e in args.exports.split(",") if e.strip())
     options = PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
-                              exports=exports, threads=args.threads, body_model=args.body)
+                              exports=exports, threads=args.threads, body_model=args.body,
+                              foot_lock=args.foot_lock)
 
     last = {"stage": "", "fraction": -1.0}
 
@@ -107,7 +110,11 @@ def _run(args: argparse.Namespace) -> int:
             last.update(stage=p.stage, fraction=p.fraction)
             print(f"[{p.fraction * 100:5.1f}%] {p.stage} {p.step}/{p.total}", file=sys.stderr, flush=True)
 
-    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress)
+    def warn(report: dict) -> None:
+        for w in report.get("warnings", []):
+            print(f"warning: {w}", file=sys.stderr, flush=True)
+
+    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress, on_report=warn)
     for a in artifacts:
         print(a.path)
     return 0

@@ -83,6 +83,23 @@ class CameraTrack:
     motion: str = "moving"
     """'static' (identity used), 'near-static' (small reframing, estimate kept) or 'moving'."""
 
+    def translation_trust(self, fps: float, window_s: float = 1.0, min_tracks: int = 40) -> np.ndarray:
+        """(T,) how far each frame's translation can be trusted, 0..1.
+
+        A static or near-static camera's (zero) translation is trusted. Otherwise a frame's trust is the share of
+        frames within +-window_s/2 whose pose came from the essential matrix (the rotation-only model says nothing
+        about translation: a follow shot it reads as a pan walks the person in place), times the share of
+        `min_tracks` tracks that frame had.
+        """
+        T = len(self.translating)
+        if self.motion in ("static", "near-static"):
+            return np.ones(T)
+        half = max(1, int(round(0.5 * window_s * fps)))
+        kernel = np.ones(2 * half + 1)
+        counts = np.convolve(np.ones(T), kernel, mode="same")
+        share = np.convolve(self.translating.astype(np.float64), kernel, mode="same") / counts
+        return np.clip(share * np.clip(self.num_tracks / float(min_tracks), 0.0, 1.0), 0.0, 1.0)
+
 
 def kabsch_rotations(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Rotations (B, 3, 3) with R @ src_i ~ dst_i for bearing sets (B, N, 3)."""

@@ -181,8 +181,10 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
     arrays = {"format_version": np.int64(1), "fps": np.float64(fps), "image_size": np.asarray(info.image_size),
               "keypoints": keypoints, "init_local_rotmats": rotmats, "cam_R": cam_R, "cam_t": cam_t,
               "cam_intrinsics": intr, "bbox": bbox, "init_rest_pose": np.str_("a-pose"),  # IK on the shipped body
+              "cam_trust": cam.translation_trust(fps, min_tracks=config.odometry.min_tracks),
+              "cam_static": np.bool_(cam.motion in ("static", "near-static")),
               "source": np.str_(f"diffopt video front-end: mediapipe pose (complexity {config.pose.model_complexity}), "
-                                f"KLT odometry{' (static camera)' if cam.static else ''}, up from {up_source}")}
+                                f"KLT odometry{f' ({cam.motion} camera)' if cam.motion != 'moving' else ''}, up from {up_source}")}
     if root_cam is not None:
         arrays["init_root_cam"] = root_cam
     bundle = validate_bundle_arrays(arrays, source=Path(path).name)

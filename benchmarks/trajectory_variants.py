@@ -1,0 +1,117 @@
+"""Choose the body-path start and the foot lock by measurement, on held-out clips that are not benchmark clips.
+
+    python benchmarks/trajectory_variants.py --variants init init-body fit fit-no-contact --seeds 0 1 2
+    python benchmarks/trajectory_variants.py --camera pan --variants init init-body     # VO read a follow as a pan
+
+Each clip's most dynamic 100 frames (the benchmark's trimmed protocol) become an emdb-like scenario per seed. With
+`--camera pan` every camera centre is replaced by the first one (R kept): what visual odometry gives when it
+reads a follow shot as a pan, with no trust array to say so. Prints a Markdown table of the means over clips and
+seeds; every row is written to `--json` as it finishes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from diffopt_core.body.model import load_body  # noqa: E402
+from diffopt_core.eval.clips import load_mocap_clip, segments  # noqa: E402
+from diffopt_core.eval.scenario import make_scenario  # noqa: E402
+from diffopt_core.eval.scenario_config import scenario_preset  # noqa: E402
+from diffopt_core.eval.score import score_motion  # noqa: E402
+from diffopt_core.fit import fit, fit_preset, initial_motion  # noqa: E402
+from diffopt_core.odometer import load_default_odometer  # noqa: E402
+from diffopt_core.prior import load_default_prior  # noqa: E402
+
+MOCAP = ROOT.parent / "shared" / "data" / "mocap"
+VALIDATION_CLIPS = (
+    "bandai/dataset-2/dataset-2_walk_exhausted_015.bvh.gz",
+    "bandai/dataset-2/dataset-2_walk_active_017.bvh.gz",
+    "bandai/dataset-2/dataset-2_walk-turn-right_youthful_006.bvh.gz",
+    "bandai/dataset-2/dataset-2_walk-turn-left_elderly_031.bvh.gz",
+    "bandai/dataset-2/dataset-2_run_exhausted_017.bvh.gz",
+)
+"""Held out from the prior and the odometer (`prior.dataset.is_held_out`) and not in `accuracy_clips.py`."""
+
+VARIANTS: dict[str, tuple[str, dict]] = {
+    "init": ("init", {"start": "heuristic"}),
+    "init-body": ("init", {}),
+    "init-body-anchor-1e-2": ("init", {"path": {"anchor": 1e-2}}),
+    "init-body-anchor-1e-4": ("init", {"path": {"anchor": 1e-4}}),
+    "fit": ("fit", {}),
+    "fit-heuristic-start": ("fit", {"start": "heuristic"}),
+    "fit-no-contact": ("fit", {"foot_lock": "off"}),
+    "fit-strict": ("fit", {"foot_lock": "strict"}),
+    "fit-contact-x0.1": ("fit", {"weights": {"contact_velocity": 0.01, "contact_height": 1.0,
+                                             "floor_penetration": 1.0}}),
+    "fit-contact-x10": ("fit", {"weights": {"contact_velocity": 1.0, "contact_height": 100.0,
+                                            "floor_penetration": 100.0}}),
+    "fit-no-mdm": ("fit", {"use_prior": False}),
+    "fit-heading-vel-0.1": ("fit", {"weights": {"heading_velocity": 0.1}}),
+    "fit-heading-vel-1": ("fit", {"weights": {"heading_velocity": 1.0}}),
+    "fit-contact-vel-1": ("fit", {"weights": {"contact_velocity": 1.0}}),
+}
+METRICS = (("glamr", "g_mpjpe"), ("emdb2", "w_mpjpe100"), ("local", "pa_mpjpe"), ("emdb2", "foot_sliding"),
+           ("plausibility", "foot_skating"), ("plausibility", "reprojection_px"))
+
+
+def pan_camera(bundle):  # noqa: ANN001, ANN201 (TrackBundle)
+    """Every camera centre moved to the first one, rotations kept."""
+    C0 = -bundle.cam_R[0].T @ bundle.cam_t[0]
+    return dataclasses.replace(bundle, cam_t=-np.einsum("tab,b->ta", bundle.cam_R, C0))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--variants", nargs="+", default=["init", "init-body", "fit", "fit-no-contact"],
+                    choices=list(VARIANTS))
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--preset", default="default", help="fit preset")
+    ap.add_argument("--camera", choices=("slam", "pan"), default="slam")
+    ap.add_argument("--scenario", default="emdb-like")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    body, prior, odometer = load_body(), load_default_prior(), load_default_odometer()
+    cfg = scenario_preset(args.scenario)
+    rows: list[dict] = []
+    for name in VALIDATION_CLIPS:
+        clip = load_mocap_clip(MOCAP / name)
+        seg = segments(clip, cfg.fps, "trimmed")[0]
+        for seed in args.seeds:
+            scn = make_scenario(seg.clip, cfg, seed, seg.start, seg.length, body)
+            bundle = pan_camera(scn.bundle) if args.camera == "pan" else scn.bundle
+            for variant in args.variants:
+                kind, overrides = VARIANTS[variant]
+                fc = fit_preset(args.preset, seed=seed, threads=2, **overrides)
+                t0 = time.perf_counter()
+                if kind == "init":
+                    motion = initial_motion(bundle, fc, body, odometer=odometer)
+                else:
+                    motion = fit(bundle, fc, prior, body=body, odometer=odometer).motion
+                m = score_motion(motion, scn, body, None, False)
+                rows.append({"clip": name, "seed": seed, "variant": variant, "seconds": time.perf_counter() - t0,
+                             **{k: m[f][k] for f, k in METRICS}})
+                print(json.dumps(rows[-1]), flush=True)
+                if args.json:
+                    args.json.write_text(json.dumps({"args": vars(args) | {"json": str(args.json)}, "rows": rows},
+                                                    indent=1))
+    print(f"\n{args.camera} camera, {len(VALIDATION_CLIPS)} clips x seeds {args.seeds}, fit preset {args.preset}\n")
+    print("| variant | " + " | ".join(k for _, k in METRICS) + " |")
+    print("|---|" + "---:|" * len(METRICS))
+    for variant in args.variants:
+        sel = [r for r in rows if r["variant"] == variant]
+        print(f"| {variant} | " + " | ".join(f"{np.nanmean([r[k] for r in sel]):.1f}" for _, k in METRICS) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

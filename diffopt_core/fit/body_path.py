@@ -1,0 +1,144 @@
+"""The world path from the body, fused with the camera where the camera can be trusted.
+
+Inputs live in the gravity-aligned world of the start (+Y up, metres): `rel` (T, 3), the pelvis relative to the
+camera centre (R^T p_cam, metric, from the perspective solve), `C` (T, 3), the SLAM camera centres (unknown scale),
+`trust` (T,) in [0, 1] for the camera's translation, and the odometer's world velocity `v` (T, 3, m/s).
+
+1. Scale: where the camera translates and is trusted, s = argmin sum_t w_t |D(rel + s C) - D(path of v)|^2 over
+   displacements across `scale_window_s` (horizontal components, a few Huber re-weightings). None when the
+   trusted camera moves too little to say.
+2. Path: x minimises  sum_t lambda w_t |x_t - (rel_t + s C_t)|^2 + sum_t |x_{t+1} - x_t - v_t / fps|^2, a complementary
+   filter: the camera fixes the long run where it is trusted (it does not drift), the body fixes the short run (it
+   does not jitter with the per-frame depth), and where the camera is not trusted the body's velocity alone makes
+   the path. Tridiagonal, solved per axis in O(T).
+3. Camera from the person where its translation is not trusted: C = x - rel (smoothed), blended by trust.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_banded
+from scipy.ndimage import gaussian_filter1d
+
+
+@dataclass(frozen=True)
+class BodyPathConfig:
+    scale: str = "auto"
+    """SLAM scale: "stance-foot" (`fit.init.stance_foot_scale`), "body" (`body_scale`, falling back to the
+    stance-foot scale where the trusted camera moves too little) or "auto": the stance-foot scale unless under it
+    the person travels at less than `walk_in_place_ratio` of the body's own speed (a walk in place), then the
+    body's."""
+    walk_in_place_ratio: float = 0.5
+    anchor: float = 0.1
+    """lambda: weight of a trusted camera-based position against one frame's body displacement."""
+    scale_window_s: float = 1.0
+    """Displacements over this span are compared when estimating the SLAM scale."""
+    min_trusted_motion_m: float = 0.5
+    """The scale is estimated only when trusted camera-centre displacements (at the estimated scale) sum to this."""
+    camera_smoothing_s: float = 0.25
+    """Gaussian sigma of the camera centres taken from the person."""
+    check_speed_ms: float = 0.5
+    """Consistency check: only spans where the body travels faster than this are judged..."""
+    check_residual: float = 0.7
+    """...and a span is inconsistent when even the best positive scale leaves this share of the body's
+    displacement unexplained."""
+
+
+def _displacements(x: np.ndarray, k: int) -> np.ndarray:
+    return x[k:] - x[:-k]
+
+
+def body_scale(rel: np.ndarray, C: np.ndarray, v: np.ndarray, trust: np.ndarray, fps: float,
+               cfg: BodyPathConfig) -> float | None:
+    """The SLAM scale that makes the camera-based path move as the body says it moves, or None."""
+    T = len(rel)
+    k = max(1, min(T - 1, int(round(cfg.scale_window_s * fps))))
+    if T < 3:
+        return None
+    dA, dC, dB = (_displacements(q[:, [0, 2]], k) for q in (rel, C, body_displacements(v, fps)))
+    w = np.minimum(trust[k:], trust[:-k])
+    target = dB - dA
+    s = None
+    weights = w.copy()
+    for _ in range(4):
+        den = float((weights[:, None] * dC * dC).sum())
+        if den <= 1e-12:
+            return None
+        s = float((weights[:, None] * dC * target).sum()) / den
+        r = np.linalg.norm(target - s * dC, axis=1)
+        huber = 0.3 * k / fps  # metres: a 0.3 m/s mismatch
+        weights = w * np.minimum(1.0, huber / np.maximum(r, 1e-9))
+    if s is None or s <= 0:
+        return None
+    trusted_motion = float((w * np.linalg.norm(s * dC, axis=1)).sum()) / k
+    return s if trusted_motion >= cfg.min_trusted_motion_m else None
+
+
+def body_displacements(v: np.ndarray, fps: float) -> np.ndarray:
+    """(T, 3) positions integrated from (T, 3) velocities, starting at 0."""
+    return np.concatenate((np.zeros((1, 3)), np.cumsum(v[:-1] / fps, axis=0)))
+
+
+def consistency_trust(rel: np.ndarray, C: np.ndarray, v: np.ndarray, fps: float, cfg: BodyPathConfig) -> np.ndarray:
+    """(T,) 0 on spans where the camera's translation cannot explain how the body travels, 1 elsewhere.
+
+    Over each span of `scale_window_s`, the body moves dB, the person relative to the camera dA and the camera dC;
+    the span is inconsistent when the body travels faster than `check_speed_ms` and no positive scale s makes
+    dA + s dC reach within `check_residual` |dB| of dB (a follow shot read as a pan: dC ~ 0 and dA ~ 0 while the
+    legs walk). A frame takes the verdict of the spans that cover it (any inconsistent span wins).
+    """
+    T = len(rel)
+    k = max(1, min(T - 1, int(round(cfg.scale_window_s * fps))))
+    trust = np.ones(T)
+    if T < 3:
+        return trust
+    dA, dC, dB = (_displacements(q[:, [0, 2]], k) for q in (rel, C, body_displacements(v, fps)))
+    target = dB - dA
+    s = np.clip((dC * target).sum(1) / np.maximum((dC * dC).sum(1), 1e-12), 0.0, None)
+    resid = np.linalg.norm(target - s[:, None] * dC, axis=1) / np.maximum(np.linalg.norm(dB, axis=1), 1e-9)
+    moving = np.linalg.norm(dB, axis=1) > cfg.check_speed_ms * k / fps
+    for i in np.flatnonzero(moving & (resid > cfg.check_residual)):
+        trust[i:i + k + 1] = 0.0
+    return trust
+
+
+def mean_speed(path: np.ndarray, fps: float, window_s: float) -> float:
+    """Mean horizontal speed of a (T, 3) path over spans of `window_s` (m/s), so per-frame jitter does not count."""
+    k = max(1, min(len(path) - 1, int(round(window_s * fps))))
+    return float(np.linalg.norm(_displacements(path[:, [0, 2]], k), axis=1).mean()) * fps / k
+
+
+def fuse_path(camera_path: np.ndarray, v: np.ndarray, trust: np.ndarray, fps: float,
+              cfg: BodyPathConfig) -> np.ndarray:
+    """(T, 3) path from camera-based positions and body velocities (see the module docstring, step 2)."""
+    T = len(camera_path)
+    if T < 2:
+        return camera_path.copy()
+    a = cfg.anchor * trust + 1e-9
+    a[0] += 1e-6  # pins the otherwise free offset when no frame is trusted
+    step = v[:-1] / fps  # x_{t+1} - x_t target
+    diag = a.copy()
+    diag[:-1] += 1.0
+    diag[1:] += 1.0
+    off = -np.ones(T - 1)
+    ab = np.zeros((3, T))
+    ab[0, 1:], ab[1], ab[2, :-1] = off, diag, off
+    out = np.empty_like(camera_path)
+    for d in range(camera_path.shape[1]):
+        rhs = a * camera_path[:, d]
+        rhs[:-1] -= step[:, d]
+        rhs[1:] += step[:, d]
+        out[:, d] = solve_banded((1, 1), ab, rhs)
+    if not trust.any():  # no trusted frame: start where the camera-based path starts
+        out += camera_path[0] - out[0]
+    return out
+
+
+def camera_from_person(path: np.ndarray, rel: np.ndarray, C_scaled: np.ndarray, trust: np.ndarray, fps: float,
+                       cfg: BodyPathConfig) -> np.ndarray:
+    """(T, 3) camera centres: the (scaled) SLAM centres where trusted, the person's path minus the person's offset
+    from the camera where not (C = p_world - R^T p_cam), smoothed in time."""
+    from_person = gaussian_filter1d(path - rel, max(cfg.camera_smoothing_s * fps, 1e-3), axis=0, mode="nearest")
+    return trust[:, None] * C_scaled + (1 - trust[:, None]) * from_person

@@ -1,0 +1,121 @@
+"""The global path from the body: the shipped odometer on real held-out mocap, the camera-from-person start, the foot
+lock and the floor. Clips are held out from the odometer's (and the prior's) training (`prior.dataset`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
+from diffopt_core.eval.clips import load_mocap_clip, segments
+from diffopt_core.eval.protocols import g_mpjpe
+from diffopt_core.eval.scenario import make_scenario
+from diffopt_core.eval.scenario_config import scenario_preset
+from diffopt_core.fit import fit, fit_preset, initial_motion
+from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path
+from diffopt_core.odometer import load_default_odometer
+from diffopt_core.odometer.data import corrupt_joints
+from diffopt_core.odometer.evaluate import contact_f1
+from diffopt_core.odometer.features import ODOMETER_FPS, targets
+from diffopt_core.prior.dataset import is_held_out
+from diffopt_core.prior.features import resample_to_fps
+
+WALK = "bandai/dataset-2/dataset-2_walk_exhausted_015.bvh.gz"
+ITERS = {"warmup": 60, "guidance": 40, "finetune": 60}
+
+
+@pytest.fixture(scope="module")
+def odometer():
+    model = load_default_odometer()
+    assert model is not None, "the shipped odometer checkpoint is missing (diffopt_core/odometer/checkpoints)"
+    return model
+
+
+@pytest.fixture(scope="module")
+def walk(shared_data):
+    assert is_held_out(WALK, 0.05)
+    return load_mocap_clip(shared_data / "mocap" / WALK)
+
+
+@pytest.fixture(scope="module")
+def follow_scene(walk):
+    """The walk's most dynamic 100 frames filmed by the emdb-like follow camera."""
+    cfg = scenario_preset("emdb-like")
+    seg = segments(walk, cfg.fps, "trimmed")[0]
+    return make_scenario(seg.clip, cfg, seed=3, start=seg.start, num_frames=seg.length)
+
+
+def pan_camera(bundle):
+    """What visual odometry gives when it reads a follow shot as a pan: every centre at the first one."""
+    C0 = -bundle.cam_R[0].T @ bundle.cam_t[0]
+    return dataclasses.replace(bundle, cam_t=-np.einsum("tab,b->ta", bundle.cam_R, C0))
+
+
+def net_walk(joints: np.ndarray) -> float:
+    return float(np.linalg.norm(joints[-1, 0, [0, 2]] - joints[0, 0, [0, 2]]))
+
+
+def test_odometer_finds_the_contacts_and_the_speed_of_a_held_out_walk(walk, odometer):
+    j20 = resample_to_fps(torch.as_tensor(walk.joints, dtype=torch.float32), walk.fps, ODOMETER_FPS)
+    truth = targets(j20).numpy()
+    noisy = corrupt_joints(j20, "emdb-like", np.random.default_rng(7))
+    for joints, min_f1 in ((j20, 0.9), (noisy, 0.8)):
+        out = odometer.predict(joints, ODOMETER_FPS)
+        assert contact_f1(out.contact.numpy(), truth[:, :4]) >= min_f1
+        speed = np.linalg.norm(out.velocity_heading.numpy(), axis=1)
+        assert abs(speed.mean() - np.linalg.norm(truth[:, 4:6], axis=1).mean()) < 0.15  # m/s, a ~1.2 m/s walk
+        assert np.abs(out.root_height.numpy() - truth[:, 6]).mean() < 0.05
+
+
+def test_a_static_camera_cannot_explain_a_walk_and_the_path_follows_the_body():
+    fps, T = 30.0, 90
+    v = np.tile([0.0, 0.0, 1.3], (T, 1))  # the body says 1.3 m/s along +Z
+    rel = np.tile([0.0, 0.0, 4.0], (T, 1))  # yet the person stays 4 m in front of a camera that never moves
+    C = np.zeros((T, 3))
+    cfg = BodyPathConfig()
+    trust = consistency_trust(rel, C, v, fps, cfg)
+    assert trust.max() == 0.0
+    path = fuse_path(rel + C, v, trust, fps, cfg)
+    assert path[-1, 2] - path[0, 2] == pytest.approx(1.3 * (T - 1) / fps, rel=1e-3)
+    # A camera that does follow the walk is consistent and anchors the path.
+    C_follow = np.stack((np.zeros(T), np.zeros(T), 1.3 * np.arange(T) / fps), axis=1)
+    assert consistency_trust(rel, C_follow, v, fps, cfg).min() == 1.0
+
+
+def test_the_fit_walks_when_the_camera_translation_is_zeroed(follow_scene, odometer):
+    bundle = pan_camera(follow_scene.bundle)
+    truth = net_walk(follow_scene.truth.joints_world)
+    assert truth > 2.0
+    heuristic = initial_motion(bundle, fit_preset("fast", start="heuristic"))
+    assert net_walk(heuristic.joints_world) < 0.5 * truth  # the camera-only start walks (almost) in place
+    result = fit(bundle, fit_preset("fast", iters=ITERS, use_prior=False), odometer=odometer)
+    assert net_walk(result.motion.joints_world) == pytest.approx(truth, rel=0.25)
+    assert any("degenerate" in w for w in result.report["warnings"])
+    assert result.report["start"]["path_source"] in ("body", "fused")
+    gt = follow_scene.truth.joints_world
+    assert g_mpjpe(result.motion.joints_world, gt) < 0.6 * g_mpjpe(heuristic.joints_world, gt)
+
+
+def test_planted_ankles_stand_on_the_floor(follow_scene, odometer):
+    result = fit(follow_scene.bundle, fit_preset("fast", iters=ITERS, use_prior=False), odometer=odometer)
+    m = result.motion
+    truth = follow_scene.truth.joints_world
+    ankles = [JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"]]
+    true_h = truth[:, ankles, 1] - truth[:, ankles, 1].min(0)
+    planted = true_h < 0.02  # frames where the real ankle is down
+    height = m.joints_world[:, ankles, 1] - m.rest_joints[ankles, 1]
+    assert planted.sum() > 20
+    assert abs(float(np.median(height[planted]))) < 0.03
+    feet = m.joints_world[:, list(FOOT_JOINTS), 1] - m.rest_joints[list(FOOT_JOINTS), 1]
+    assert feet.min() > -0.05  # nothing sinks through the floor
+    assert result.report["foot_lock"] == "auto"
+
+
+def test_foot_lock_off_is_recorded_and_drops_the_contact_terms(follow_scene, odometer):
+    result = fit(follow_scene.bundle, fit_preset("fast", iters={"warmup": 5, "guidance": 3, "finetune": 3},
+                                                 use_prior=False, foot_lock="off"), odometer=odometer)
+    assert result.report["foot_lock"] == "off"
+    assert all("contact_vel" not in s["final"] for s in result.report["stages"])
