@@ -1,6 +1,7 @@
 """Print the Markdown tables of a benchmark JSON written by `diffopt bench --json`.
 
     python benchmarks/accuracy_tables.py runs/bench/trimmed.json
+    python benchmarks/accuracy_tables.py --merge a.json b.json   # one table from runs split over processes
 """
 
 from __future__ import annotations
@@ -10,9 +11,26 @@ import sys
 from diffopt_core.eval.tables import load_result, per_clip_table, seed_table, summary_table
 
 
+def _merged(paths: list[str]):
+    """One result from files of the same configuration (e.g. the clips split over two processes)."""
+    results = [load_result(p) for p in paths]
+    first, meta = results[0]
+    for other, _ in results[1:]:
+        if other.config != first.config:
+            raise SystemExit(f"cannot merge: configurations differ ({first.config} vs {other.config})")
+        first.records.extend(other.records)
+    meta = {**meta, "command": " + ".join(m.get("command", "") for _, m in results),
+            "wall_s": sum(m.get("wall_s", 0.0) for _, m in results),
+            "complete": all(m.get("complete") for _, m in results)}
+    return [(" + ".join(paths), first, meta)]
+
+
 def main(argv: list[str]) -> int:
-    for path in argv:
-        result, meta = load_result(path)
+    if argv[:1] == ["--merge"]:
+        items = _merged(argv[1:])
+    else:
+        items = [(path, *load_result(path)) for path in argv]
+    for path, result, meta in items:
         print(f"<!-- {path}: {meta.get('command')} | {meta.get('machine')} | wall {meta.get('wall_s', 0):.0f} s"
               f" | prior {meta.get('prior')} | complete {meta.get('complete')} -->\n")
         print(per_clip_table(result))

@@ -51,6 +51,8 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-heuristic-start": ("fit", {"start": "heuristic"}),
     "fit-no-contact": ("fit", {"foot_lock": "off"}),
     "fit-strict": ("fit", {"foot_lock": "strict"}),
+    "fit-lock-stage3": ("fit", {"foot_lock_in_guidance": False}),
+    "fit-lock-both": ("fit", {"foot_lock_in_guidance": True}),
     "fit-contact-x0.1": ("fit", {"weights": {"contact_velocity": 0.01, "contact_height": 1.0,
                                              "floor_penetration": 1.0}}),
     "fit-contact-x10": ("fit", {"weights": {"contact_velocity": 1.0, "contact_height": 100.0,
@@ -59,6 +61,9 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-heading-vel-0.1": ("fit", {"weights": {"heading_velocity": 0.1}}),
     "fit-heading-vel-1": ("fit", {"weights": {"heading_velocity": 1.0}}),
     "fit-contact-vel-1": ("fit", {"weights": {"contact_velocity": 1.0}}),
+    "fit-trans-anchor-0.1": ("fit", {"weights": {"warmup_trans": 0.1}}),
+    "fit-trans-anchor-0.01": ("fit", {"weights": {"warmup_trans": 0.01}}),
+    "fit-no-contact-trans-anchor-0.1": ("fit", {"foot_lock": "off", "weights": {"warmup_trans": 0.1}}),
 }
 METRICS = (("glamr", "g_mpjpe"), ("emdb2", "w_mpjpe100"), ("local", "pa_mpjpe"), ("emdb2", "foot_sliding"),
            ("plausibility", "foot_skating"), ("plausibility", "reprojection_px"))

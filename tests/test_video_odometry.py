@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -115,3 +116,19 @@ def test_downscaled_frames_use_scaled_intrinsics(scene: np.ndarray) -> None:
     for R in truth:
         vo.step(_render(scene, R, K), None)
     assert _angle_deg(vo.finish().R_cam_from_world, truth).max() < 0.1
+
+
+def test_translation_trust_follows_the_essential_matrix_frames_and_the_tracks() -> None:
+    from diffopt_core.video.odometry import CameraTrack
+
+    T = 10  # shorter than the trust window: every frame sees the whole clip
+    translating = np.array([True] * 5 + [False] * 5)
+    track = CameraTrack(np.tile(np.eye(3), (T, 1, 1)), np.zeros((T, 3)), False, 5.0, np.zeros(T), np.zeros(T),
+                        np.full(T, 80), translating, 1, "moving")
+    assert track.translation_trust(fps=30.0).tolist() == [0.5] * T
+    long = np.array([True] * 60 + [False] * 60)
+    track = CameraTrack(np.tile(np.eye(3), (120, 1, 1)), np.zeros((120, 3)), False, 5.0, np.zeros(120),
+                        np.zeros(120), np.r_[np.full(100, 80), np.full(20, 20)], long, 1, "moving")
+    trust = track.translation_trust(fps=30.0)
+    assert trust[:40].min() == 1.0 and trust[80:].max() == 0.0 and 0.0 < trust[60] < 1.0
+    assert dataclasses.replace(track, motion="near-static").translation_trust(fps=30.0).min() == 1.0  # zero is right

@@ -136,22 +136,28 @@ def fit_config_for(method: str, cfg: BenchConfig, seed: int) -> FitConfig:
 
 def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior | None,
                   log: Callable[[str], None] = lambda s: None,
-                  on_record: Callable[[BenchResult], None] | None = None) -> BenchResult:
+                  on_record: Callable[[BenchResult], None] | None = None,
+                  done: list[RunRecord] | None = None) -> BenchResult:
     """Run every method on every clip segment and seed; a method that fails is recorded, not fatal.
 
-    `on_record` is called with the partial result after every run (e.g. to save progress).
+    `on_record` is called with the partial result after every run (e.g. to save progress). Records in `done` (an
+    earlier, interrupted run of the same configuration) are kept and not run again.
     """
     cfg.check()
     scn_cfg = scenario_preset(cfg.preset)
     body = load_body()
-    result = BenchResult(config=cfg)
+    result = BenchResult(config=cfg, records=[r for r in done or [] if r.error is None])
+    finished = {(r.segment, r.seed, r.method) for r in result.records}
     segs: list[Segment] = [s for c in clips for s in segments(c, scn_cfg.fps, cfg.protocol,
                                                               max_frames=cfg.max_frames)]
     for seg in segs:
         for seed in cfg.seeds:
             scn = make_scenario(seg.clip, scn_cfg, seed, seg.start, seg.length, body)
+            todo = [m for m in cfg.methods if (scn.name, seed, m) not in finished]
+            if not todo:
+                continue
             gt_v = truth_vertices(scn, body) if cfg.with_vertices else None
-            for method in cfg.methods:
+            for method in todo:
                 t0 = time.perf_counter()
                 rec = RunRecord(clip=seg.clip.name, segment=scn.name, seed=seed, method=method, metrics=None,
                                 seconds=0.0)

@@ -12,6 +12,7 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -23,7 +24,7 @@ from diffopt_core.eval.clips import load_mocap_clip, segments
 from diffopt_core.eval.inputs import FIGURES, measure_inputs
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import PRESETS, scenario_preset
-from diffopt_core.eval.tables import per_clip_table, summary_table, write_json
+from diffopt_core.eval.tables import load_result, per_clip_table, summary_table, write_json
 
 
 def held_out_names(prior: object | None) -> list[str] | None:
@@ -103,7 +104,17 @@ def _bench(args: argparse.Namespace) -> int:
         if args.json:
             write_json(partial, {**meta, "wall_s": time.perf_counter() - t0, "complete": False}, args.json)
 
-    result = run_benchmark(clips, cfg, prior, log=lambda s: print(s, file=sys.stderr, flush=True), on_record=save)
+    done = None
+    if args.resume and args.json and Path(args.json).is_file():
+        earlier, earlier_meta = load_result(args.json)
+        if earlier.config != cfg:
+            raise ConfigError(f"--resume: {args.json} was written by another configuration ({earlier.config}); "
+                              "use a new --json path")
+        done = earlier.records
+        t0 -= float(earlier_meta.get("wall_s", 0.0))
+        print(f"resuming: {len(done)} run(s) already in {args.json}", file=sys.stderr)
+    result = run_benchmark(clips, cfg, prior, log=lambda s: print(s, file=sys.stderr, flush=True), on_record=save,
+                           done=done)
     wall = time.perf_counter() - t0
     print(f"\n## {args.protocol}, preset {args.preset}, seeds {' '.join(map(str, args.seeds))}, prior "
           f"{getattr(prior, 'name', None) or 'none'}: MPJPE / G-MPJPE (mm)\n")
@@ -158,6 +169,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--no-vertices", action="store_true", help="skip MPVPE / G-MPVPE (skinning)")
     b.add_argument("--prior", default=None, metavar="CKPT", help="prior checkpoint (default: the shipped one)")
     b.add_argument("--allow-seen-clips", action="store_true", help="allow clips the prior was trained on")
+    b.add_argument("--resume", action="store_true",
+                   help="keep the finished runs of an interrupted run in --json and run only the rest")
     b.set_defaults(func=_bench)
     s = subparsers.add_parser("scenario", help="measure the inputs a scenario preset generates")
     _common(s)

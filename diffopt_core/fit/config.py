@@ -97,6 +97,9 @@ class FitConfig:
     path: BodyPathConfig = dataclasses.field(default_factory=BodyPathConfig)
     foot_lock: Literal["off", "auto", "strict"] = "auto"
     """Contact terms in stages 2-3 (needs the odometer's contacts): off, auto (weights as configured) or strict."""
+    foot_lock_in_guidance: bool = False
+    """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
+    docs/fit.md, "Foot lock")."""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)

@@ -62,10 +62,10 @@ def foot_contact_terms(feet: Tensor, contact: Tensor, planted_height: Tensor, fp
 
     contact_vel: contact-weighted squared world speed (m^2/s^2), with a step's weight the smaller of its two frames';
     contact_height: contact-weighted squared height above the planted height (m^2);
-    floor: mean squared depth below the planted height, every frame (m^2).
+    floor: squared depth below the planted height, summed over the foot points, mean over frames (m^2).
     """
     height = feet[..., 1] - planted_height
-    terms = {"floor": torch.relu(-height).pow(2).mean()}
+    terms = {"floor": torch.relu(-height).pow(2).sum(-1).mean()}
     if feet.shape[0] >= 2:
         w = torch.minimum(contact[1:], contact[:-1])
         speed2 = ((feet[1:] - feet[:-1]) * fps).pow(2).sum(-1)

@@ -177,7 +177,8 @@ def _step(opt: torch.optim.Optimizer, terms: dict[str, Tensor], weights: dict[st
     return out
 
 
-def _human_terms(p: _Problem, with_2d: bool, with_warmup_all: bool, use_sds: bool) -> dict[str, Tensor]:
+def _human_terms(p: _Problem, with_2d: bool, with_warmup_all: bool, use_sds: bool,
+                 with_contacts: bool = True) -> dict[str, Tensor]:
     s, joints, G = p.sample()
     w = p.warmup(s)
     terms = {"pose": w["pose"]}
@@ -190,7 +191,7 @@ def _human_terms(p: _Problem, with_2d: bool, with_warmup_all: bool, use_sds: boo
         terms["cam_reg"] = p.camera.regularizer()
     if p.cfg.weights.smooth_trans > 0:
         terms["smooth"] = root_acceleration(s.root_trans)
-    if p.contacts is not None:
+    if p.contacts is not None and with_contacts:
         terms.update(p.contact(joints))
     if p.cfg.weights.heading_velocity > 0 and p.start.velocity_heading is not None:
         terms["heading_vel"] = heading_velocity_term(joints, p.start.velocity_heading.float(), p.fps)
@@ -248,7 +249,7 @@ def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior
             return _step(human_opt, p.warmup(s), weights)
 
         def guidance_step() -> dict[str, Tensor]:
-            out = _step(human_opt, _human_terms(p, False, False, use_sds), weights)
+            out = _step(human_opt, _human_terms(p, False, False, use_sds, cfg.foot_lock_in_guidance), weights)
             with torch.no_grad():
                 _, joints, G = p.sample()
             cam = _step(camera_opt, {"kp2d": p.loss_2d(joints, G), "cam_reg": p.camera.regularizer()}, weights)

@@ -50,7 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("odometer", help="train / evaluate the body odometer (contacts, root velocity)")
     sub = parser.add_subparsers(dest="odometer_command", metavar="ACTION", required=True)
     t = sub.add_parser("train", help="train on the mocap archive (resumable)")
-    t.add_argument("--data", default="runs/mocap20.npz", help="archive written by `diffopt mocap build`")
+    t.add_argument("--data", default="runs/mocap20_canonical.npz",
+                   help="archive written by `diffopt mocap build --proportions canonical` (the fit's skeleton)")
     t.add_argument("--out", default="runs/odometer", help="run directory (data cache, state, checkpoint)")
     t.add_argument("--steps", type=int, default=3000)
     t.add_argument("--minutes", type=float, default=None, help="stop after this wall time")
@@ -67,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="held-out contact F1, root speed and heading-rate error vs a constant-velocity "
                                     "baseline")
     e.add_argument("checkpoint", nargs="?", default=str(DEFAULT_CHECKPOINT))
-    e.add_argument("--data", default="runs/mocap20.npz")
+    e.add_argument("--data", default="runs/mocap20_canonical.npz")
     e.add_argument("--noise", default="emdb-like", help="benchmark noise preset applied to the held-out poses")
     e.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     e.set_defaults(func=_eval)

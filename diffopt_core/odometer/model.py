@@ -14,7 +14,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from diffopt_core.errors import FormatError
+from diffopt_core.io.checkpoint import load_blob, save_blob
 from diffopt_core.odometer.features import (INPUT_DIM, ODOMETER_FPS, SL_CONTACT, SL_HEIGHT, SL_VEL, SL_YAW,
                                             TARGET_DIM, local_inputs)
 from diffopt_core.prior.features import heading_vectors, resample_to_fps, rotate_from_heading
@@ -125,27 +125,15 @@ def _resample_back(y20: Tensor, T: int, fps: float) -> Tensor:
 
 
 def save_odometer(path: str | Path, model: BodyOdometer) -> None:
-    blob = {"format": FORMAT, "config": asdict(model.net.config),
-            "state_dict": {k: v.half().clone() for k, v in model.net.state_dict().items()},
-            "in_mean": model.in_mean, "in_std": model.in_std, "out_mean": model.out_mean, "out_std": model.out_std,
-            "meta": model.meta}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    save_blob(path, {"format": FORMAT, "config": asdict(model.net.config),
+                     "state_dict": {k: v.half().clone() for k, v in model.net.state_dict().items()},
+                     "in_mean": model.in_mean, "in_std": model.in_std, "out_mean": model.out_mean,
+                     "out_std": model.out_std, "meta": model.meta})
 
 
 def load_odometer(path: str | Path) -> BodyOdometer:
-    path = Path(path)
-    if not path.is_file():
-        raise FormatError("odometer checkpoint not found", str(path))
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several unrelated types for a corrupt file
-        raise FormatError(f"not a readable odometer checkpoint ({type(exc).__name__}: {exc})", str(path)) from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise FormatError(f"not a {FORMAT} checkpoint", str(path))
+    """Load a checkpoint written by `save_odometer` (weights_only: no pickled code runs)."""
+    blob = load_blob(path, FORMAT, "odometer")
     net = OdometerNet(OdometerConfig(**blob["config"]))
     net.load_state_dict({k: v.float() for k, v in blob["state_dict"].items()})
     net.eval()

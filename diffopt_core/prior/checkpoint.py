@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from diffopt_core.errors import FormatError
+from diffopt_core.io.checkpoint import load_blob, save_blob
 from diffopt_core.prior.denoiser import Denoiser, DenoiserConfig
 from diffopt_core.prior.diffusion import Diffusion
 
@@ -41,26 +41,14 @@ class PriorModel:
 def save_checkpoint(path: str | Path, denoiser: Denoiser, mean: torch.Tensor, std: torch.Tensor,
                     held_out: list[str], meta: dict[str, Any], half: bool = False) -> None:
     sd = {k: (v.half() if half and v.is_floating_point() else v).clone() for k, v in denoiser.state_dict().items()}
-    blob = {"format": FORMAT, "denoiser": denoiser.config.to_dict(), "state_dict": sd,
-            "mean": mean.float().clone(), "std": std.float().clone(), "held_out": list(held_out), "meta": meta}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    save_blob(path, {"format": FORMAT, "denoiser": denoiser.config.to_dict(), "state_dict": sd,
+                     "mean": mean.float().clone(), "std": std.float().clone(), "held_out": list(held_out),
+                     "meta": meta})
 
 
 def load_checkpoint(path: str | Path) -> PriorModel:
     """Load a checkpoint written by `save_checkpoint` (weights_only: no pickled code runs)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FormatError("prior checkpoint not found", str(path))
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several unrelated types for a corrupt file
-        raise FormatError(f"cannot read prior checkpoint ({type(exc).__name__}: {exc})", str(path)) from exc
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise FormatError(f"not a {FORMAT} checkpoint", str(path))
+    blob = load_blob(path, FORMAT, "prior")
     model = Denoiser(DenoiserConfig(**blob["denoiser"]))
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
     model.eval()

@@ -95,9 +95,9 @@ class CameraTrack:
         if self.motion in ("static", "near-static"):
             return np.ones(T)
         half = max(1, int(round(0.5 * window_s * fps)))
-        kernel = np.ones(2 * half + 1)
-        counts = np.convolve(np.ones(T), kernel, mode="same")
-        share = np.convolve(self.translating.astype(np.float64), kernel, mode="same") / counts
+        cum = np.concatenate(([0.0], np.cumsum(self.translating.astype(np.float64))))
+        lo, hi = np.clip(np.arange(T) - half, 0, T), np.clip(np.arange(T) + half + 1, 0, T)
+        share = (cum[hi] - cum[lo]) / (hi - lo)
         return np.clip(share * np.clip(self.num_tracks / float(min_tracks), 0.0, 1.0), 0.0, 1.0)
 
 
