@@ -150,8 +150,8 @@ def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior |
     finished = {(r.segment, r.seed, r.method) for r in result.records}
     segs: list[Segment] = [s for c in clips for s in segments(c, scn_cfg.fps, cfg.protocol,
                                                               max_frames=cfg.max_frames)]
-    for seg in segs:
-        for seed in cfg.seeds:
+    for seed in cfg.seeds:  # seed-major: an interrupted run has covered every clip for its first seeds
+        for seg in segs:
             scn = make_scenario(seg.clip, scn_cfg, seed, seg.start, seg.length, body)
             todo = [m for m in cfg.methods if (scn.name, seed, m) not in finished]
             if not todo:
