@@ -122,3 +122,14 @@ def test_foot_lock_off_is_recorded_and_drops_the_contact_terms(follow_scene, odo
                                                  use_prior=False, foot_lock="off"), odometer=odometer)
     assert result.report["foot_lock"] == "off"
     assert all("contact_vel" not in s["final"] for s in result.report["stages"])
+
+
+def test_a_static_camera_keeps_its_centre(follow_scene, odometer):
+    """A tripod (`cam_static`, what the front-end writes for static and near-static cameras): the fit may turn the
+    camera but never moves its centre, even when the input's centres jitter."""
+    bundle = dataclasses.replace(follow_scene.bundle, cam_static=True)
+    m = fit(bundle, fit_preset("fast", iters={"warmup": 5, "guidance": 5, "finetune": 5}, use_prior=False),
+            odometer=odometer).motion
+    centres = -np.einsum("tba,tb->ta", m.cam_R, m.cam_t)
+    assert np.abs(centres - centres[0]).max() < 1e-5
+    assert np.linalg.norm(np.diff(centres, axis=0), axis=1).sum() < 1e-3

@@ -17,8 +17,8 @@ class CameraRefinement(nn.Module):
     def __init__(self, R_in: Tensor, t_in: Tensor, intrinsics: Tensor, init_scale: float = 1.0,
                  trust: Tensor | None = None, static: bool = False) -> None:
         """`trust` (T,) weights the pull of b_t towards zero per frame (where the input translation is not trusted,
-        only its roughness is penalised); `static` keeps every camera centre where the input put it (a tripod,
-        perhaps panning): the rotation and focal length are still refined."""
+        only its roughness is penalised); `static` puts every camera centre at the input centres' mean and keeps it
+        there (a tripod, perhaps panning): the rotation and focal length are still refined."""
         super().__init__()
         T = R_in.shape[0]
         self.register_buffer("trust", torch.ones(T) if trust is None else trust.float())
@@ -30,7 +30,8 @@ class CameraRefinement(nn.Module):
         self.b_t = nn.Parameter(torch.zeros(T, 3))
         self.log_s_f = nn.Parameter(torch.zeros(()))
         self.static = static
-        self.register_buffer("centre_in", -(R_in.transpose(1, 2) @ t_in[..., None])[..., 0].float())
+        centres = -(R_in.transpose(1, 2) @ t_in[..., None])[..., 0].float()
+        self.register_buffer("centre_in", centres.mean(0, keepdim=True).expand_as(centres).clone())
         if static:
             for p in (self.b_t, self.log_s_t):
                 p.requires_grad_(False)

@@ -235,7 +235,8 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
         odo = odometer.predict(joints_rel, bundle.fps)
         contacts = odo.contact.double()
         extra["velocity_heading"] = odo.velocity_heading.double()
-        p_w1, C_metric, s, info = _body_path(a, C, s, M, odo.velocity_world.double(), trust, bundle.fps, path)
+        p_w1, C_metric, s, info = _body_path(a, C, s, M, odo.velocity_world.double(), trust, bundle.fps, path,
+                                             check=not bundle.cam_static)
         warnings.extend(info.pop("warnings"))
         extra.update(info)
     joints_w1 = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0] + (M @ p_w1[..., None])[..., 0][:, None]
@@ -254,13 +255,14 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
 
 
 def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Tensor, trust: Tensor, fps: float,
-               cfg: BodyPathConfig) -> tuple[Tensor, Tensor, float, dict]:
-    """Person path and metric camera centres in the SLAM world (see `fit.body_path`)."""
+               cfg: BodyPathConfig, check: bool = True) -> tuple[Tensor, Tensor, float, dict]:
+    """Person path and metric camera centres in the SLAM world (see `fit.body_path`); `check` runs the
+    consistency check (not for a static camera, whose zero translation is known to be right)."""
     to_np = lambda x: x.numpy()  # noqa: E731
     rel_M = to_np((M @ a[..., None])[..., 0])
     C_M = to_np((M @ C[..., None])[..., 0])
     v, w = to_np(v_world), to_np(trust)
-    checked = consistency_trust(rel_M, C_M, v, fps, cfg)
+    checked = consistency_trust(rel_M, C_M, v, fps, cfg) if check else np.ones_like(w)
     w = np.minimum(w, checked)
     notes: list[str] = []
     s_body = body_scale(rel_M, C_M, v, w, fps, cfg) if cfg.scale != "stance-foot" else None
