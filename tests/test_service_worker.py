@@ -107,7 +107,7 @@ def wait_for(client: TestClient, headers: dict, job_id: str, statuses: set[str],
 
 def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
     settings, client, h, other, worker = stack
-    job = submit(client, h, walk_bundle, preset="fast", exports="glb,bvh,report")
+    job = submit(client, h, walk_bundle, preset="fast", exports="glb,bvh,report", foot_lock="strict")
     done = wait_for(client, h, job["id"], {"succeeded", "failed"}, 180, worker.log)
     assert done["status"] == "succeeded", done["error"]
     assert done["progress"] == 100.0 and done["attempts"] == 1 and done["finished_at"]
@@ -123,6 +123,7 @@ def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
     report = client.get(arts["report.json"]["url"], headers=h).json()
     assert report["input_kind"] == "bundle" and report["options"]["preset"] == "fast"
     assert report["options"]["fit_overrides"] == TINY  # the worker's configuration reached the fit
+    assert report["options"]["foot_lock"] == "strict" and report["fit"]["foot_lock"] == "strict"  # so did the job's
     assert client.get(arts["motion.glb"]["url"], headers=h).content[:4] == b"glTF"
     assert client.get(arts["motion.npz"]["url"], headers=h | {"If-None-Match": r.headers["etag"]}).status_code == 304
     part = client.get(arts["motion.npz"]["url"], headers=h | {"Range": "bytes=10-99"})
