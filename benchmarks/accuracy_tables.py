@@ -2,6 +2,8 @@
 
     python benchmarks/accuracy_tables.py runs/bench/trimmed.json
     python benchmarks/accuracy_tables.py --merge a.json b.json   # one table from runs split over processes
+    python benchmarks/accuracy_tables.py --seeds 0 --merge a.json b.json   # only the seeds every clip has (a
+                                                                           # run stopped part-way, seed-major)
 """
 
 from __future__ import annotations
@@ -25,11 +27,25 @@ def _merged(paths: list[str]):
     return [(" + ".join(paths), first, meta)]
 
 
+def _only_seeds(result, seeds: tuple[int, ...]):
+    import dataclasses
+
+    result.records = [r for r in result.records if r.seed in seeds]
+    result.config = dataclasses.replace(result.config, seeds=seeds)
+    return result
+
+
 def main(argv: list[str]) -> int:
+    seeds = None
+    if argv[:1] == ["--seeds"]:
+        n = next((i for i, a in enumerate(argv[1:], 1) if not a.isdigit()), len(argv))
+        seeds, argv = tuple(int(a) for a in argv[1:n]), argv[n:]
     if argv[:1] == ["--merge"]:
         items = _merged(argv[1:])
     else:
         items = [(path, *load_result(path)) for path in argv]
+    if seeds is not None:
+        items = [(path, _only_seeds(result, seeds), meta) for path, result, meta in items]
     for path, result, meta in items:
         print(f"<!-- {path}: {meta.get('command')} | {meta.get('machine')} | wall {meta.get('wall_s', 0):.0f} s"
               f" | prior {meta.get('prior')} | complete {meta.get('complete')} -->\n")
