@@ -222,16 +222,15 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
     A = rotation_between(up, torch.tensor([0.0, 1.0, 0.0], dtype=f64))
     yaw = heading_angle(A @ G_w1[0, 0])
     M = yaw_rotmat(-yaw) @ A
-    trust = torch.ones(T, dtype=f64) if bundle.cam_trust is None else torch.as_tensor(bundle.cam_trust, dtype=f64)
-    if bundle.cam_static:
-        trust = torch.ones(T, dtype=f64)
+    given = bundle.cam_trust is not None and not bundle.cam_static  # a static camera's zero translation is right
+    trust = torch.as_tensor(bundle.cam_trust, dtype=f64) if given else torch.ones(T, dtype=f64)
     extra: dict = {"cam_trust": trust, "cam_static": bool(bundle.cam_static)}
+    joints_rel = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0]  # world-oriented, pelvis at the origin
     if odometer is None:
         p_w1 = a + s * C
         C_metric = s * C
         contacts = None
     else:
-        joints_rel = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0]
         odo = odometer.predict(joints_rel, bundle.fps)
         contacts = odo.contact.double()
         extra["velocity_heading"] = odo.velocity_heading.double()
@@ -239,8 +238,8 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
                                              check=not bundle.cam_static)
         warnings.extend(info.pop("warnings"))
         extra.update(info)
-    joints_w1 = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0] + (M @ p_w1[..., None])[..., 0][:, None]
-    floor = _floor_height(joints_w1, rest, contacts)
+    joints_w1 = joints_rel + (M @ p_w1[..., None])[..., 0][:, None]
+    floor = floor_height(joints_w1.numpy(), rest.numpy(), None if contacts is None else contacts.numpy())
     origin = (M @ p_w1[0])
     origin = torch.stack((origin[0], torch.tensor(floor, dtype=f64), origin[2]))
 
@@ -296,14 +295,14 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
     return back(path), back(cam), s, info
 
 
-def _floor_height(joints_w: Tensor, rest: Tensor, contacts: Tensor | None) -> float:
-    """Floor height in the aligned world: where the predicted contacts stand (their points at their rest height
-    above the sole), else the 5th percentile of the toe joints minus the toes' rest height."""
-    if contacts is not None and float((contacts > 0.5).sum()) >= 4:
-        h = joints_w[:, list(FOOT_JOINTS), 1] - rest[list(FOOT_JOINTS), 1]
-        return float(torch.median(h[contacts > 0.5]))
-    feet = joints_w[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
-    return float(torch.quantile(feet.reshape(-1), 0.05)) - float(rest[JOINT_INDEX["left_foot"], 1])
+def floor_height(joints_world: np.ndarray, rest: np.ndarray, contacts: np.ndarray | None) -> float:
+    """Floor height under (T, 22, 3) joints: where the predicted `contacts` (T, 4) stand (their foot points at
+    their rest height above the sole), else the 5th percentile of the toe joints minus the toes' rest height."""
+    if contacts is not None and int((contacts > 0.5).sum()) >= 4:
+        h = joints_world[:, list(FOOT_JOINTS), 1] - rest[list(FOOT_JOINTS), 1]
+        return float(np.median(h[contacts > 0.5]))
+    feet = joints_world[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
+    return float(np.quantile(feet, 0.05)) - float(rest[JOINT_INDEX["left_foot"], 1])
 
 
 def raise_no_person() -> None:

@@ -18,14 +18,14 @@ import torch
 from torch import Tensor
 
 from diffopt_core import __version__
-from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
+from diffopt_core.body.canonical import FOOT_JOINTS
 from diffopt_core.body.model import CanonicalBody, load_body
 from diffopt_core.camera.pinhole import project_points
 from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
 from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
-from diffopt_core.fit.init import FitStart, prepare_start
+from diffopt_core.fit.init import FitStart, floor_height, prepare_start
 from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
                                      root_acceleration, warmup_terms)
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
@@ -300,15 +300,8 @@ def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
 
 
 def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
-    """Origin at the first frame's pelvis on the floor: where the `contacts` (T, 4) stand when given (their points
-    at their rest height), else the 5th percentile of the toe joints minus their rest height."""
-    planted = contacts is not None and int((contacts > 0.5).sum()) >= 4
-    if planted:
-        h = m.joints_world[:, list(FOOT_JOINTS), 1] - m.rest_joints[list(FOOT_JOINTS), 1]
-        floor = float(np.median(h[contacts > 0.5]))
-    else:
-        feet = m.joints_world[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
-        floor = float(np.quantile(feet, 0.05)) - float(m.rest_joints[JOINT_INDEX["left_foot"], 1])
+    """Origin at the first frame's pelvis on the floor (`fit.init.floor_height`, from the `contacts` when given)."""
+    floor = floor_height(m.joints_world, m.rest_joints, contacts)
     d = np.array([m.root_trans[0, 0], floor, m.root_trans[0, 2]])
     m.root_trans = m.root_trans - d
     m.joints_world = m.joints_world - d
