@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
 from diffopt_core.body.model import load_body
@@ -16,7 +17,7 @@ from diffopt_core.eval.protocols import g_mpjpe
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
-from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path
+from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path, travel_heading_offset
 from diffopt_core.fit.init import prepare_start
 from diffopt_core.odometer import load_default_odometer
 from diffopt_core.odometer.evaluate import contact_f1
@@ -133,3 +134,38 @@ def test_a_static_camera_keeps_its_centre(follow_scene, odometer):
     centres = -np.einsum("tba,tb->ta", m.cam_R, m.cam_t)
     assert np.abs(centres - centres[0]).max() < 1e-5
     assert np.linalg.norm(np.diff(centres, axis=0), axis=1).sum() < 1e-3
+
+
+def test_the_heading_offset_is_the_angle_between_the_two_directions_of_travel():
+    fps, T = 30.0, 120
+    v = np.tile([0.0, 0.0, 1.2], (T, 1))  # the body walks along its +Z at 1.2 m/s...
+    angle = np.radians(12.0)  # ...but the trusted camera sees it travel 12 deg further round (+Z towards +X)
+    t = np.arange(T)[:, None] / fps
+    path = 1.2 * t * np.array([np.sin(angle), 0.0, np.cos(angle)])
+    offset = travel_heading_offset(path, v, np.ones(T), fps, BodyPathConfig(heading_gain=1.0))
+    assert np.degrees(offset) == pytest.approx(12.0, abs=0.1)
+    untrusted = travel_heading_offset(path, v, np.zeros(T), fps, BodyPathConfig(heading_gain=1.0))
+    assert np.all(untrusted == 0.0)  # no trusted camera, no evidence
+    standing = travel_heading_offset(path * 0.01, v * 0.01, np.ones(T), fps, BodyPathConfig(heading_gain=1.0))
+    assert np.all(standing == 0.0)  # 5 cm of travel says nothing about the heading
+
+
+def test_the_start_takes_a_yaw_bias_of_the_regressor_out_of_the_path(follow_scene, odometer):
+    """A regressor whose root yaw is 12 deg off turns the whole walk in the body's frame (what G-MPJPE sees);
+    the travel direction the trusted camera measures takes it back out."""
+    scn = follow_scene
+    up_cam = scn.camera.R @ np.array([0.0, 1.0, 0.0])  # the true vertical in each camera frame
+    turn = Rotation.from_rotvec(np.radians(12.0) * up_cam).as_matrix()
+    rot = scn.bundle.init_local_rotmats.copy()
+    rot[:, 0] = turn @ rot[:, 0]
+    biased = dataclasses.replace(scn.bundle, init_local_rotmats=rot)
+    body = load_body()
+    gt, gR = scn.truth.joints_world, scn.truth.local_rotmats[:, 0]
+
+    def error(path_cfg: BodyPathConfig) -> float:
+        m = initial_motion(biased, fit_preset("fast", path=dataclasses.asdict(path_cfg)), body, odometer=odometer)
+        return g_mpjpe(m.joints_world, gt, m.local_rotmats[:, 0], gR)
+
+    uncorrected = error(BodyPathConfig(heading_from_travel=False))
+    assert error(BodyPathConfig(heading_gain=1.0)) < 0.7 * uncorrected  # the whole measured angle
+    assert error(BodyPathConfig()) < 0.8 * uncorrected  # the default applies 0.7 of it

@@ -12,6 +12,10 @@ camera centre (R^T p_cam, metric, from the perspective solve), `C` (T, 3), the S
    does not jitter with the per-frame depth), and where the camera is not trusted the body's velocity alone makes
    the path. Tridiagonal, solved per axis in O(T).
 3. Camera from the person where its translation is not trusted: C = x - rel (smoothed), blended by trust.
+4. Heading from travel (`travel_heading_offset`): the regressor's root yaw carries a bias of several degrees that
+   the 2D keypoints barely see (a yaw moves points in depth), yet it turns the whole path when the motion is
+   expressed in the body's own frame. Where the trusted camera says which way the person travels and the body
+   says which way that is in its heading frame, the angle between the two is the yaw error.
 """
 
 from __future__ import annotations
@@ -44,6 +48,17 @@ class BodyPathConfig:
     check_residual: float = 0.7
     """...and a span is inconsistent when even the best positive scale leaves this share of the body's
     displacement unexplained."""
+    heading_from_travel: bool = True
+    """Correct the root yaw by the angle between the camera-based and the body's direction of travel."""
+    heading_min_travel_m: float = 1.0
+    """The yaw is corrected only when the trusted 1 s displacements, taken together, cover this much ground."""
+    heading_min_agreement: float = 0.7
+    """...and when, weighted, the two directions agree this well (|sum of weighted unit rotations| / weight)."""
+    heading_gain: float = 0.7
+    """Share of the measured angle applied: the measurement is itself a few degrees off (a scale error bends the
+    camera-based direction), so a shrunk estimate did better than the whole one (`docs/fit.md`)."""
+    heading_max_deg: float = 30.0
+    """Larger angles are not a bias but a disagreement (a walk backwards read forwards): no correction."""
 
 
 def _displacements(x: np.ndarray, k: int) -> np.ndarray:
@@ -142,3 +157,32 @@ def camera_from_person(path: np.ndarray, rel: np.ndarray, C_scaled: np.ndarray, 
     from the camera where not (C = p_world - R^T p_cam), smoothed in time."""
     from_person = gaussian_filter1d(path - rel, max(cfg.camera_smoothing_s * fps, 1e-3), axis=0, mode="nearest")
     return trust[:, None] * C_scaled + (1 - trust[:, None]) * from_person
+
+
+def travel_heading_offset(camera_path: np.ndarray, v: np.ndarray, trust: np.ndarray, fps: float,
+                          cfg: BodyPathConfig) -> np.ndarray:
+    """(T,) yaw (radians, about +Y) that turns the body's direction of travel towards the camera-based one; zeros
+    where the evidence is too thin (see `BodyPathConfig.heading_*`).
+
+    Over each span of `scale_window_s`, the camera-based displacement dP and the body's own dB (both horizontal)
+    give a complex product conj(dB) dP whose angle is the yaw error and whose magnitude weights it (fast, long
+    spans count most). One angle for the clip: the regressor's bias is constant, and a windowed angle measured
+    worse (`docs/fit.md`).
+    """
+    T = len(camera_path)
+    k = max(1, min(T - 1, int(round(cfg.scale_window_s * fps))))
+    if T < 3:
+        return np.zeros(T)
+    dP = _displacements(camera_path[:, [0, 2]], k)
+    dB = _displacements(body_displacements(v, fps)[:, [0, 2]], k)
+    w = np.minimum(trust[k:], trust[:-k])
+    # In the complex plane z + i x, a yaw psi about +Y multiplies by exp(i psi) (heading = atan2(x, z)).
+    zp, zb = dP[:, 1] + 1j * dP[:, 0], dB[:, 1] + 1j * dB[:, 0]
+    total = (w * np.conj(zb) * zp).sum()
+    strength = (w * np.abs(zb) * np.abs(zp)).sum()
+    travel = float((w * np.abs(zp)).sum()) / k
+    angle = float(np.angle(total))
+    if travel < cfg.heading_min_travel_m or abs(total) < cfg.heading_min_agreement * strength \
+            or abs(angle) > np.radians(cfg.heading_max_deg):
+        return np.zeros(T)
+    return np.full(T, cfg.heading_gain * angle)

@@ -265,6 +265,7 @@ def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior
     report = {
         "start": {"kind": cfg.start if odometer is not None else "heuristic", "path_source": st.path_source,
                   "scale_source": st.scale_source, "camera_static": st.cam_static,
+                  "heading_correction_deg": round(st.heading_correction_deg, 2),
                   "camera_trust_mean": float(st.cam_trust.mean()) if st.cam_trust is not None else 1.0,
                   "contact_share": (float((st.contacts > 0.5).any(1).double().mean())
                                     if st.contacts is not None else None)},
