@@ -1,4 +1,7 @@
-"""Request and response bodies of the REST API (pydantic v2). Times are ISO 8601 UTC; progress is 0-100 %."""
+"""Request and response bodies of the REST API (pydantic v2). Times are ISO 8601 UTC; progress is 0-100 %.
+
+`JobOptions` is built from the core's job spec (`diffopt_core.jobspec`): names, limits and defaults live there.
+"""
 
 from __future__ import annotations
 
@@ -7,17 +10,22 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from diffopt_core.body.canonical import BODY_MODEL_NAME, BODY_NAME_PATTERN
+from diffopt_core.body.canonical import BODY_NAME_PATTERN
+from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, INPUT_KINDS, MAX_FPS, PRESETS, PipelineOptions
 
-PRESETS = ("fast", "default", "best")
-EXPORTS = ("npz", "glb", "bvh", "report", "previews")
+SPEC = PipelineOptions()
+"""The job spec's defaults."""
+Preset = Literal[PRESETS]  # type: ignore[valid-type]  # a tuple subscript: one Literal of its items
+Export = Literal[EXPORTS]  # type: ignore[valid-type]
+FootLock = Literal[FOOT_LOCK_MODES]  # type: ignore[valid-type]
+InputKind = Literal[INPUT_KINDS]  # type: ignore[valid-type]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
 
 JOB_EXAMPLE = {
     "id": "3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c", "status": "running", "stage": "fit:guidance", "progress": 42.5,
     "frames": 180, "queue_position": None, "attempts": 1,
-    "options": {"body_model": "anny-canonical-22", "preset": "default", "fps": None, "trim_start_s": None,
-                "trim_end_s": None, "exports": ["npz", "glb", "bvh", "report", "previews"], "foot_lock": "auto"},
+    "options": {"body_model": SPEC.body_model, "preset": SPEC.preset, "fps": None, "trim_start_s": None,
+                "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock},
     "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
               "info": {"frames": 178, "fps": 23.976, "width": 960, "height": 540, "rotation": 0}},
     "error": None, "created_at": "2026-12-16T17:00:00Z", "started_at": "2026-12-16T17:00:02Z",
@@ -33,19 +41,19 @@ class JobOptions(BaseModel):
         {"preset": "fast", "exports": ["npz", "glb"]},
         {"body_model": "anny-canonical-22", "fps": 30, "trim_start_s": 1.0, "trim_end_s": 6.5}]})
 
-    body_model: str = Field(BODY_MODEL_NAME, pattern=f"^{BODY_NAME_PATTERN}$")
+    body_model: str = Field(SPEC.body_model, pattern=f"^{BODY_NAME_PATTERN}$")
     """Body model of the output skeleton: one of the server's `body_models` (a 422 lists them)."""
-    preset: Literal["fast", "default", "best"] = "default"
+    preset: Preset = SPEC.preset
     """Iteration preset of the fit."""
-    fps: float | None = Field(None, gt=0, le=240)
+    fps: float | None = Field(None, gt=0, le=MAX_FPS)
     """Override of the input's frame rate (frames per second)."""
     trim_start_s: float | None = Field(None, ge=0)
     """Start of the part to process, seconds from the start."""
     trim_end_s: float | None = Field(None, gt=0)
     """End of the part to process, seconds from the start."""
-    exports: list[Literal["npz", "glb", "bvh", "report", "previews"]] = Field(default_factory=lambda: list(EXPORTS))
+    exports: list[Export] = Field(default_factory=lambda: list(SPEC.exports))
     """Artifacts to produce; `npz` (motion.npz) is always produced."""
-    foot_lock: Literal["off", "auto", "strict"] = "auto"
+    foot_lock: FootLock = SPEC.foot_lock
     """Foot contacts from the body odometer in the fit (recorded in report.json)."""
 
     @field_validator("exports", mode="before")
@@ -64,7 +72,7 @@ class JobOptions(BaseModel):
 
 
 class InputRead(BaseModel):
-    kind: Literal["video", "bundle"]
+    kind: InputKind
     name: str
     size: int
     sha256: str

@@ -17,6 +17,7 @@ from pydantic import AliasChoices, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from diffopt_core.body.canonical import BODY_MODEL_NAME
+from diffopt_core.jobspec import DEFAULT_THREADS, MAX_FPS, PRESETS
 
 DEFAULT_DATA_DIR = Path.home() / ".local" / "share" / "diffopt"
 
@@ -63,7 +64,7 @@ class Settings(BaseSettings):
     """Largest accepted frame side in pixels."""
     min_video_fps: float = 5.0
     """Lowest accepted frame rate."""
-    max_video_fps: float = 240.0
+    max_video_fps: float = MAX_FPS
     """Highest accepted frame rate."""
     min_video_frames: int = 2
     """Fewest frames a video must have."""
@@ -83,7 +84,7 @@ class Settings(BaseSettings):
     """A running job whose heartbeat is older than this is considered lost by the reaper."""
     reaper_interval_s: float = 30.0
     """How often each worker looks for lost jobs and expired uploads."""
-    torch_threads: int = 2
+    torch_threads: int = DEFAULT_THREADS
     """Torch intra-op threads per job (the worker's CPU share)."""
     worker_max_tasks_per_child: int = 20
     """Jobs a worker child runs before it is replaced (bounds memory growth)."""
@@ -113,9 +114,9 @@ class Settings(BaseSettings):
                     raise ValueError
             except ValueError:
                 raise ValueError(f"fit_overrides must be a JSON object of objects, got {self.fit_overrides!r}") from None
-            unknown = sorted(set(table) - {"fast", "default", "best"})
+            unknown = sorted(set(table) - set(PRESETS))
             if unknown:
-                raise ValueError(f"fit_overrides has unknown preset(s) {unknown}; use fast, default, best")
+                raise ValueError(f"fit_overrides has unknown preset(s) {unknown}; use {', '.join(PRESETS)}")
         if self.upload_backend == "s3" and not self.s3_bucket:
             raise ValueError("upload_backend=s3 needs DIFFOPT_S3_BUCKET")
         return self

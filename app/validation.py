@@ -1,7 +1,7 @@
 """Admission checks on an uploaded file, run before a job is queued.
 
-The kind is told apart by content: a NumPy `.npz` archive is a ZIP (`PK\\x03\\x04`); anything else must be a video
-that OpenCV can open. Videos are checked for frame count, fps, size and rotation against `Settings` limits, and
+The kind is told apart by content (`diffopt_core.jobspec.kind_of_head`: a NumPy `.npz` archive is a ZIP); anything
+else must be a video that OpenCV can open. Videos are checked for frame count, fps, size and rotation against `Settings` limits, and
 MP4/MOV/AVI containers for truncation (declared box/chunk sizes larger than the file).
 """
 
@@ -18,13 +18,7 @@ from app.settings import Settings
 from diffopt_core.errors import BundleError, FormatError
 from diffopt_core.io.bundle import load_bundle
 
-ZIP_MAGIC = b"PK\x03\x04"
 EBML_MAGIC = b"\x1a\x45\xdf\xa3"
-
-
-def detect_kind(head: bytes) -> str:
-    """`bundle` for a ZIP (npz) archive, else `video`."""
-    return "bundle" if head.startswith(ZIP_MAGIC) else "video"
 
 
 def container_of(head: bytes) -> str | None:

@@ -1,8 +1,8 @@
 """Input file -> track bundle -> fit -> exports: what the worker (and `diffopt run`) call for one job.
 
-The input kind is told apart by content: a `.npz` track bundle is a ZIP archive (`PK\\x03\\x04`), anything else is
-treated as a video and sent through the video front-end (`diffopt_core.video.track`). Every artifact is written
-to a temporary name in `out_dir` and renamed into place (`os.replace`), so a reader never sees a partial file.
+What a job may ask for is `diffopt_core.jobspec.PipelineOptions`. The input kind is told apart by content
+(`jobspec.detect_input_kind`); a video goes through the video front-end (`diffopt_core.video.track`). Every
+artifact is written to a temporary name in `out_dir` and renamed into place, so a reader never sees a partial file.
 Progress fractions are of the whole pipeline, 0..1; times (trim) are seconds from the input's first frame.
 """
 
@@ -18,41 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from diffopt_core.body.canonical import BODY_MODEL_NAME
 from diffopt_core.errors import CancelledError, ConfigError, DiffoptError
 from diffopt_core.io.bundle import TrackBundle, load_bundle
+from diffopt_core.jobspec import EXPORTS, PipelineOptions, detect_input_kind
 
-ZIP_MAGIC = b"PK\x03\x04"
-EXPORTS = ("npz", "glb", "bvh", "report", "previews")
 MEDIA_TYPES = {".npz": "application/x-npz", ".glb": "model/gltf-binary", ".bvh": "application/x-bvh",
                ".json": "application/json", ".png": "image/png", ".mp4": "video/mp4"}
 # Share of the progress bar each stage takes, video input / bundle input.
 SPANS_VIDEO = {"track": (0.0, 0.3), "fit": (0.3, 0.9), "export": (0.9, 1.0)}
 SPANS_BUNDLE = {"track": (0.0, 0.0), "fit": (0.0, 0.9), "export": (0.9, 1.0)}
-
-
-@dataclass(frozen=True)
-class PipelineOptions:
-    """What one job asks for; mirrors the service's job options."""
-
-    preset: str = "default"
-    """Fit iteration preset: fast, default or best."""
-    body_model: str = BODY_MODEL_NAME
-    """Body model: the shipped canonical body, or a name installed in $DIFFOPT_BODY_DIR (`diffopt body list`)."""
-    fps: float | None = None
-    """Override of the input's frame rate, frames per second."""
-    trim_start_s: float | None = None
-    """Start of the processed part, seconds from the first frame."""
-    trim_end_s: float | None = None
-    """End of the processed part, seconds from the first frame."""
-    exports: tuple[str, ...] = EXPORTS
-    """Artifacts to write; motion.npz is always written."""
-    threads: int = 2
-    """torch intra-op threads of the fit."""
-    foot_lock: str = "auto"
-    """Foot contacts in the fit: off, auto or strict (`FitConfig.foot_lock`)."""
-    fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
-    """Nested FitConfig overrides passed to `fit_preset` (e.g. {"iters": {"warmup": 10}})."""
 
 
 @dataclass(frozen=True)
@@ -76,20 +50,6 @@ class PipelineProgress:
     step: int = 0
     total: int = 0
     frames: int | None = None
-
-
-def detect_input_kind(path: Path) -> str:
-    """`bundle` for a ZIP (npz) archive, else `video`."""
-    with Path(path).open("rb") as fh:
-        return "bundle" if fh.read(4) == ZIP_MAGIC else "video"
-
-
-def _check_options(options: PipelineOptions) -> None:
-    unknown = sorted(set(options.exports) - set(EXPORTS))
-    if unknown:
-        raise ConfigError(f"unknown export(s) {unknown}; choose from {list(EXPORTS)}")
-    if options.fps is not None and not 0 < options.fps <= 240:
-        raise ConfigError(f"fps override {options.fps} is outside (0, 240]")
 
 
 def trim_bundle(bundle: TrackBundle, start_s: float | None, end_s: float | None) -> TrackBundle:
@@ -155,7 +115,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     from diffopt_core.io.motion import save_motion
     from diffopt_core.prior import load_default_prior
 
-    _check_options(options)
+    options.validate()
     body = body_for(options.body_model)  # before any work: an uninstalled body fails fast
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -10,8 +10,8 @@ import pytest
 from conftest import bundle_bytes
 from diffopt_core.errors import ConfigError
 from diffopt_core.io.bundle import load_bundle
-from diffopt_core.pipeline import (PipelineOptions, _atomic, _check_options, detect_input_kind, run_pipeline,
-                                   trim_bundle)
+from diffopt_core.jobspec import PipelineOptions, detect_input_kind
+from diffopt_core.pipeline import _atomic, run_pipeline, trim_bundle
 
 
 def test_kind_is_told_by_content_not_name(tmp_path: Path, shared_data: Path) -> None:
@@ -34,8 +34,10 @@ def test_trim_keeps_frames_in_the_window_and_every_per_frame_array(tmp_path: Pat
 
 def test_options_are_checked() -> None:
     with pytest.raises(ConfigError, match="unknown export"):
-        _check_options(PipelineOptions(exports=("npz", "fbx")))
-    _check_options(PipelineOptions())
+        PipelineOptions(exports=("npz", "fbx")).validate()
+    with pytest.raises(ConfigError, match="outside"):
+        PipelineOptions(fps=241.0).validate()
+    PipelineOptions().validate()
 
 
 def test_an_uninstalled_body_fails_before_any_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -7,6 +7,7 @@ the core's machine-readable code (BundleError -> invalid_bundle, VideoError -> i
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import shutil
 import tempfile
@@ -21,7 +22,7 @@ from app.db.session import get_sessionmaker
 from app.settings import Settings, get_settings
 from app.storage import make_upload_store
 from diffopt_core.errors import CancelledError, DiffoptError
-from diffopt_core.pipeline import PipelineOptions
+from diffopt_core.jobspec import PipelineOptions
 from worker import jobstate
 from worker.celery_app import app
 from worker.runtime import load_callable, set_torch_threads
@@ -68,12 +69,11 @@ class Heartbeat(threading.Thread):
         self._halt.set()
 
 
-def _options(raw: dict, settings: Settings) -> PipelineOptions:
-    return PipelineOptions(preset=raw.get("preset", "default"), body_model=raw.get("body_model", "anny-canonical-22"),
-                           fps=raw.get("fps"), trim_start_s=raw.get("trim_start_s"), trim_end_s=raw.get("trim_end_s"),
-                           exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads,
-                           foot_lock=raw.get("foot_lock", "auto"),
-                           fit_overrides=settings.fit_overrides_for(raw.get("preset", "default")))
+def job_options(raw: dict, settings: Settings) -> PipelineOptions:
+    """The pipeline options of a stored job: the job spec's own mapping, plus this worker's threads and the
+    operator's fit overrides for the job's preset."""
+    options = PipelineOptions.from_dict(raw, threads=settings.torch_threads)
+    return dataclasses.replace(options, fit_overrides=settings.fit_overrides_for(options.preset))
 
 
 @app.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
@@ -103,7 +103,7 @@ def execute(settings: Settings, claim: jobstate.Claim) -> str:
     try:
         pipeline = load_callable(settings.pipeline)
         with store.materialize(claim.input_key) as input_path:
-            artifacts = pipeline(input_path, out_dir, _options(claim.options, settings),
+            artifacts = pipeline(input_path, out_dir, job_options(claim.options, settings),
                                  on_progress=beat.update, should_cancel=beat.cancel.is_set)
         status, code, message = "succeeded", None, None
     except CancelledError as exc:

@@ -18,12 +18,13 @@ from app.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
 from app.deps import get_session, releases_connection
 from app.jobs import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
 from app.problems import Conflict, NotReady, Problem, Unprocessable
-from app.schemas import EXPORTS, PRESETS, JobList, JobOptions, JobRead, ProblemRead
+from app.schemas import SPEC, JobList, JobOptions, JobRead, ProblemRead
 from app.settings import Settings
 from app.storage import UploadStore
 from app.uploads import ReceivedUpload, receive_upload
-from app.validation import detect_kind, validate_bundle, validate_video
-from diffopt_core.body.canonical import BODY_MODEL_NAME, BODY_NAME_PATTERN
+from app.validation import validate_bundle, validate_video
+from diffopt_core.body.canonical import BODY_NAME_PATTERN
+from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, MAX_FPS, PRESETS, kind_of_head
 
 log = logging.getLogger("diffopt.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -43,17 +44,17 @@ UPLOAD_BODY = {
             "properties": {
                 "file": {"type": "string", "format": "binary",
                          "description": "a video (MP4, MOV, AVI, MKV...) or a track bundle .npz (docs/bundle.md)"},
-                "preset": {"type": "string", "enum": list(PRESETS), "default": "default"},
-                "body_model": {"type": "string", "pattern": f"^{BODY_NAME_PATTERN}$", "default": BODY_MODEL_NAME,
+                "preset": {"type": "string", "enum": list(PRESETS), "default": SPEC.preset},
+                "body_model": {"type": "string", "pattern": f"^{BODY_NAME_PATTERN}$", "default": SPEC.body_model,
                                "description": "one of the server's body models (the shipped anny-canonical-22 "
                                               "unless the operator installed more, e.g. SMPL)"},
-                "fps": {"type": "number", "exclusiveMinimum": 0, "maximum": 240,
+                "fps": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_FPS,
                         "description": "override of the input frame rate"},
                 "trim_start_s": {"type": "number", "minimum": 0},
                 "trim_end_s": {"type": "number", "exclusiveMinimum": 0},
                 "exports": {"type": "string", "description": f"comma-separated subset of {', '.join(EXPORTS)}",
                             "example": "npz,glb,bvh"},
-                "foot_lock": {"type": "string", "enum": ["off", "auto", "strict"], "default": "auto",
+                "foot_lock": {"type": "string", "enum": list(FOOT_LOCK_MODES), "default": SPEC.foot_lock,
                               "description": "foot contacts from the body odometer in the fit"},
                 "options": {"type": "string", "description": "the same options as one JSON object",
                             "example": '{"preset": "fast", "exports": ["npz", "glb"]}'},
@@ -95,7 +96,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
         options = admission.parse_options(upload.fields)
         admission.check_body_model(options.body_model, settings)
         admission.check_not_empty(upload.size, upload.path is not None)
-        kind = detect_kind(upload.head)
+        kind = kind_of_head(upload.head)
         if kind == "bundle":
             info = await run_in_threadpool(validate_bundle, upload.path)
         else:

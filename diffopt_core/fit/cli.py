@@ -9,6 +9,7 @@ import tomllib
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
+from diffopt_core.jobspec import DEFAULT_PRESET, FOOT_LOCK_MODES, PRESETS
 
 
 def _load_config_file(path: Path) -> dict:
@@ -80,11 +81,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("bundle", type=Path, help="track bundle .npz (docs/bundle.md)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--config", type=Path, help="JSON or TOML file of FitConfig fields, e.g. {\"preset\": \"fast\"}")
-    p.add_argument("--preset", default="default", choices=("fast", "default", "best"))
+    p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS)
     p.add_argument("--iters", type=int, nargs=3, metavar=("WARMUP", "GUIDANCE", "FINETUNE"))
     p.add_argument("--seed", type=int)
     p.add_argument("--no-prior", action="store_true", help="switch the diffusion prior's SDS term off")
-    p.add_argument("--foot-lock", default=None, choices=("off", "auto", "strict"),
+    p.add_argument("--foot-lock", default=None, choices=FOOT_LOCK_MODES,
                    help="foot contacts from the body odometer in stages 2-3 (default auto)")
     p.add_argument("--body", default=None, metavar="NAME|PATH",
                    help="body model: an installed name (`diffopt body list`) or an asset .npz; default the shipped one")

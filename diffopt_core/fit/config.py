@@ -13,8 +13,7 @@ from typing import Literal
 from diffopt_core.errors import ConfigError
 from diffopt_core.field.motion_field import FieldConfig
 from diffopt_core.fit.body_path import BodyPathConfig
-
-FOOT_LOCK_MODES = ("off", "auto", "strict")
+from diffopt_core.jobspec import DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS
 STRICT_FACTOR = 10.0
 """`foot_lock="strict"` multiplies the contact weights by this and locks every frame the odometer calls more
 likely planted than not."""
@@ -89,14 +88,15 @@ class FitConfig:
     """Before stage 1, solve the field's output layers by ridge regression to the initial motion."""
     closed_form_ridge: float = 0.1
     """Ridge strength of that solve, relative to the mean feature energy (larger = smoother start)."""
-    threads: int = 2
+    threads: int = DEFAULT_THREADS
     """torch intra-op threads."""
     start: Literal["heuristic", "body"] = "body"
     """"body": the path from the body odometer fused with the trusted camera (`fit.body_path`); "heuristic": the
     camera-based start (the benchmark's `init`). Without an installed odometer "body" falls back, with a warning."""
     path: BodyPathConfig = dataclasses.field(default_factory=BodyPathConfig)
-    foot_lock: Literal["off", "auto", "strict"] = "auto"
-    """Contact terms in stages 2-3 (needs the odometer's contacts): off, auto (weights as configured) or strict."""
+    foot_lock: str = DEFAULT_FOOT_LOCK
+    """Contact terms in stages 2-3 (needs the odometer's contacts), one of `jobspec.FOOT_LOCK_MODES`: off, auto
+    (weights as configured) or strict."""
     foot_lock_in_guidance: bool = False
     """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
     docs/fit.md, "Foot lock")."""
@@ -105,11 +105,11 @@ class FitConfig:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
 
-PRESETS: dict[str, StageIters] = {
-    "fast": StageIters(warmup=150, guidance=100, finetune=100),
-    "default": StageIters(),
-    "best": StageIters(warmup=1000, guidance=800, finetune=600),
-}
+PRESET_ITERS: dict[str, StageIters] = dict(zip(PRESETS, (
+    StageIters(warmup=150, guidance=100, finetune=100),  # fast
+    StageIters(),  # default
+    StageIters(warmup=1000, guidance=800, finetune=600),  # best
+), strict=True))
 
 
 def _replace_nested(obj, overrides: dict):
@@ -127,11 +127,11 @@ def _replace_nested(obj, overrides: dict):
     return dataclasses.replace(obj, **kwargs)
 
 
-def fit_preset(name: str = "default", **overrides) -> FitConfig:
-    """A preset ("fast", "default", "best") with nested overrides, e.g. fit_preset("fast", iters={"warmup": 10})."""
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset '{name}'; choose one of {sorted(PRESETS)}")
-    cfg = _replace_nested(FitConfig(iters=PRESETS[name]), overrides)
+def fit_preset(name: str = DEFAULT_PRESET, **overrides) -> FitConfig:
+    """A preset (`jobspec.PRESETS`) with nested overrides, e.g. fit_preset("fast", iters={"warmup": 10})."""
+    if name not in PRESET_ITERS:
+        raise ConfigError(f"unknown preset '{name}'; choose one of {sorted(PRESET_ITERS)}")
+    cfg = _replace_nested(FitConfig(iters=PRESET_ITERS[name]), overrides)
     for stage in ("warmup", "guidance", "finetune"):
         n = getattr(cfg.iters, stage)
         if not isinstance(n, int) or not 0 <= n <= 100_000:
@@ -150,4 +150,4 @@ def fit_preset(name: str = "default", **overrides) -> FitConfig:
 def config_from_dict(data: dict) -> FitConfig:
     """From a JSON/YAML mapping: {"preset": "fast", "iters": {...}, ...}."""
     data = dict(data)
-    return fit_preset(data.pop("preset", "default"), **data)
+    return fit_preset(data.pop("preset", DEFAULT_PRESET), **data)

@@ -16,9 +16,9 @@ import numpy as np
 from diffopt_core.body.canonical import NUM_COCO, NUM_JOINTS
 from diffopt_core.errors import BundleError
 from diffopt_core.io.atomic import save_npz_atomic
+from diffopt_core.jobspec import MAX_FPS
 
 FORMAT_VERSION = 1
-MAX_FPS = 240.0
 FOCAL_RANGE = (0.1, 20.0)  # in units of the image width
 ROTATION_TOL = 1e-3
 MAX_FRAMES = 100_000

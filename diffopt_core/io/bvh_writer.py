@@ -27,6 +27,7 @@ from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
 from diffopt_core.errors import ConfigError, FormatError
 from diffopt_core.io.atomic import write_bytes_atomic
+from diffopt_core.jobspec import MAX_FPS
 
 UNITS_PER_METRE = {"cm": 100.0, "m": 1.0}
 _END_SITE_FRACTION = {"head": 1.0, "left_wrist": 0.7, "right_wrist": 0.7, "left_foot": 0.6, "right_foot": 0.6}
@@ -108,8 +109,8 @@ def checked_motion_arrays(motion: Any, min_frames: int = 1) -> tuple[np.ndarray,
         raise FormatError(f"this export needs at least {min_frames} frames, got {local_R.shape[0]}")
     if trans.shape != (local_R.shape[0], 3):
         raise FormatError(f"root_trans must have shape ({local_R.shape[0]}, 3), got {trans.shape}")
-    if not (np.isfinite(fps) and 0 < fps <= 240):
-        raise FormatError(f"fps must be in (0, 240], got {fps}")
+    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise FormatError(f"fps must be in (0, {MAX_FPS:g}], got {fps}")
     for name, arr in (("rest_joints", rest), ("local_rotmats", local_R), ("root_trans", trans)):
         if not np.isfinite(arr).all():
             raise FormatError(f"{name} holds NaN or Inf values")

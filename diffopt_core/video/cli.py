@@ -15,6 +15,8 @@ from pathlib import Path
 
 from diffopt_core.body.canonical import BODY_MODEL_NAME
 from diffopt_core.errors import ConfigError
+from diffopt_core.jobspec import (DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, EXPORTS, FOOT_LOCK_MODES,
+                                  PRESETS, PipelineOptions, parse_exports)
 
 
 def _add_video_options(p: argparse.ArgumentParser) -> None:
@@ -49,14 +51,21 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("input", type=Path, help="a video or a track bundle (.npz)")
     r.add_argument("--out", type=Path, required=True, help="output directory")
     _add_video_options(r)
-    r.add_argument("--preset", default="default", choices=("fast", "default", "best"), help="fit preset")
-    r.add_argument("--threads", type=int, default=2, help="torch threads for the fit")
-    r.add_argument("--exports", default=None, help="comma-separated subset of npz,glb,bvh,report,previews")
-    r.add_argument("--foot-lock", default="auto", choices=("off", "auto", "strict"),
-                   help="foot contacts from the body odometer in the fit (default auto)")
+    r.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS, help="fit preset")
+    r.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the fit")
+    r.add_argument("--exports", default=None, help=f"comma-separated subset of {','.join(EXPORTS)} (default all)")
+    r.add_argument("--foot-lock", default=DEFAULT_FOOT_LOCK, choices=FOOT_LOCK_MODES,
+                   help=f"foot contacts from the body odometer in the fit (default {DEFAULT_FOOT_LOCK})")
     r.add_argument("--body", default=BODY_MODEL_NAME, metavar="NAME",
                    help="body model: the shipped one or a name installed by `diffopt body import-smpl`")
     r.set_defaults(func=_run)
+
+
+def run_options(args: argparse.Namespace) -> PipelineOptions:
+    """The job spec of a `diffopt run` command line."""
+    return PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
+                           exports=parse_exports(args.exports), threads=args.threads, body_model=args.body,
+                           foot_lock=args.foot_lock)
 
 
 def _track(args: argparse.Namespace) -> int:
@@ -96,12 +105,9 @@ def _track(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from diffopt_core.pipeline import EXPORTS, PipelineOptions, PipelineProgress, run_pipeline  # noqa: PLC0415
+    from diffopt_core.pipeline import PipelineProgress, run_pipeline  # noqa: PLC0415
 
-    exports = EXPORTS if args.exports is None else tuple(e.strip() for e in args.exports.split(",") if e.strip())
-    options = PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
-                              exports=exports, threads=args.threads, body_model=args.body,
-                              foot_lock=args.foot_lock)
+    options = run_options(args)
 
     last = {"stage": "", "fraction": -1.0}
 

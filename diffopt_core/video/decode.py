@@ -19,8 +19,8 @@ import cv2
 import numpy as np
 
 from diffopt_core.errors import VideoError
+from diffopt_core.jobspec import MAX_FPS
 
-MAX_FPS = 240.0
 T_ = TypeVar("T_")
 
 

@@ -1,0 +1,101 @@
+"""The job spec: what one run of the pipeline may ask for, in one torch-free module.
+
+The API's schema (`app.schemas.JobOptions`), the CLI (`diffopt run`, `diffopt fit`), the fit's presets and the
+worker all take their names, limits and defaults from here, so the layers cannot drift apart
+(tests/test_jobspec.py). Times are seconds from the input's first frame; frame rates are frames per second.
+The input kind is told apart by content: a `.npz` track bundle is a ZIP archive, anything else is a video.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from diffopt_core.body.canonical import BODY_MODEL_NAME
+from diffopt_core.errors import ConfigError
+
+PRESETS = ("fast", "default", "best")
+"""Fit iteration presets, shortest first (`fit.config.PRESET_ITERS` holds their iteration counts)."""
+EXPORTS = ("npz", "glb", "bvh", "report", "previews")
+"""Artifacts a run can write, in the order they are written; `npz` (motion.npz) is always written."""
+FOOT_LOCK_MODES = ("off", "auto", "strict")
+"""Foot contacts from the body odometer in the fit (`FitConfig.foot_lock`)."""
+INPUT_KINDS = ("video", "bundle")
+MAX_FPS = 240.0
+"""Highest frame rate of an input, of a bundle and of an fps override."""
+ZIP_MAGIC = b"PK\x03\x04"
+"""First bytes of a ZIP archive, hence of a NumPy `.npz` track bundle."""
+DEFAULT_PRESET = "default"
+DEFAULT_FOOT_LOCK = "auto"
+DEFAULT_THREADS = 2
+"""torch intra-op threads of one run (the worker's `torch_threads`, the CLI's `--threads`)."""
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """What one job asks for: the service's job options, the `diffopt run` flags."""
+
+    preset: str = DEFAULT_PRESET
+    """Fit iteration preset: one of `PRESETS`."""
+    body_model: str = BODY_MODEL_NAME
+    """Body model: the shipped canonical body, or a name installed in the body folder (`diffopt body list`)."""
+    fps: float | None = None
+    """Override of the input's frame rate, frames per second."""
+    trim_start_s: float | None = None
+    """Start of the processed part, seconds from the first frame."""
+    trim_end_s: float | None = None
+    """End of the processed part, seconds from the first frame."""
+    exports: tuple[str, ...] = EXPORTS
+    """Artifacts to write; motion.npz is always written."""
+    threads: int = DEFAULT_THREADS
+    """torch intra-op threads of the fit."""
+    foot_lock: str = DEFAULT_FOOT_LOCK
+    """Foot contacts in the fit: one of `FOOT_LOCK_MODES`."""
+    fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Nested FitConfig overrides passed to `fit_preset` (e.g. {"iters": {"warmup": 10}})."""
+
+    @classmethod
+    def from_dict(cls, raw: Mapping[str, Any], **extra: Any) -> PipelineOptions:
+        """From a stored job's options (the API's `JobOptions` as JSON); missing names take the defaults here,
+        unknown names are a ConfigError. `extra` sets fields the job does not carry (fit_overrides)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(raw) - names)
+        if unknown:
+            raise ConfigError(f"unknown job option(s) {unknown}; known: {sorted(names)}")
+        values = {k: v for k, v in raw.items() if v is not None}
+        if "exports" in values:
+            values["exports"] = tuple(values["exports"])
+        return cls(**{**values, **extra})
+
+    def validate(self) -> None:
+        """Raise ConfigError for a name or value outside the spec."""
+        for name, value, allowed in (("preset", self.preset, PRESETS), ("foot_lock", self.foot_lock,
+                                                                         FOOT_LOCK_MODES)):
+            if value not in allowed:
+                raise ConfigError(f"unknown {name} {value!r}; choose one of {list(allowed)}")
+        unknown = sorted(set(self.exports) - set(EXPORTS))
+        if unknown:
+            raise ConfigError(f"unknown export(s) {unknown}; choose from {list(EXPORTS)}")
+        if self.fps is not None and not 0 < self.fps <= MAX_FPS:
+            raise ConfigError(f"fps override {self.fps} is outside (0, {MAX_FPS:g}]")
+
+
+def parse_exports(text: str | None) -> tuple[str, ...]:
+    """A comma-separated export list (a CLI flag, a form field); None means all of them."""
+    if text is None:
+        return EXPORTS
+    return tuple(e.strip() for e in text.split(",") if e.strip())
+
+
+def kind_of_head(head: bytes) -> str:
+    """`bundle` for a ZIP (npz) archive's first bytes, else `video`."""
+    return "bundle" if head.startswith(ZIP_MAGIC) else "video"
+
+
+def detect_input_kind(path: Path) -> str:
+    """`bundle` for a ZIP (npz) archive, else `video`."""
+    with Path(path).open("rb") as fh:
+        return kind_of_head(fh.read(len(ZIP_MAGIC)))
