@@ -8,6 +8,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends libglib2.0-0 &&
 WORKDIR /srv/diffopt
 COPY pyproject.toml README.md ./
 COPY diffopt_core ./diffopt_core
+COPY service ./service
 COPY app ./app
 COPY worker ./worker
 COPY migrations ./migrations

@@ -7,7 +7,6 @@ options (422) -> content checks (415/422) -> move into the upload store, insert 
 
 from __future__ import annotations
 
-import datetime as dt
 import hashlib
 import json
 from typing import Any
@@ -17,16 +16,16 @@ from sqlalchemy import delete, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.db.models import ApiKey, IdempotencyRecord, Job, utcnow
 from app.problems import Conflict, IdempotencyMismatch, InvalidInput, TooManyJobs, Unprocessable
 from app.schemas import JobOptions
-from app.settings import Settings
+from app.settings import ApiSettings
+from service.db.models import ApiKey, IdempotencyRecord, Job, utcnow
 
 OPTION_NAMES = tuple(JobOptions.model_fields)
 LIST_OPTIONS = ("exports",)
 
 
-def check_body_model(name: str, settings: Settings) -> None:
+def check_body_model(name: str, settings: ApiSettings) -> None:
     """422 unless the workers have the body model (`settings.body_models`)."""
     if name not in settings.body_models:
         raise Unprocessable(f"body_model {name!r} is not installed on this server; available: "
@@ -74,7 +73,7 @@ def request_hash(file_sha256: str, fields: dict[str, list[str]]) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def claim_idempotency(session: Session, owner: ApiKey, key: str, settings: Settings) -> IdempotencyRecord | None:
+def claim_idempotency(session: Session, owner: ApiKey, key: str, settings: ApiSettings) -> IdempotencyRecord | None:
     """Return a finished record to compare/replay, or None after inserting our in-flight record (409 if taken)."""
     if not 1 <= len(key) <= 255:
         raise Unprocessable("Idempotency-Key must be 1-255 characters")
@@ -114,7 +113,7 @@ def check_replay(rec: IdempotencyRecord, digest: str) -> None:
         raise IdempotencyMismatch("this Idempotency-Key was used with a different file or options; use a new key")
 
 
-def check_quota(session: Session, owner: ApiKey, settings: Settings, active: int) -> None:
+def check_quota(session: Session, owner: ApiKey, settings: ApiSettings, active: int) -> None:
     if active >= settings.max_active_jobs_per_key:
         raise TooManyJobs(f"this key already has {active} queued or running jobs (limit "
                           f"{settings.max_active_jobs_per_key}); retry when one has finished",
@@ -146,9 +145,3 @@ def finish_idempotency(session: Session, owner: ApiKey, key: str, digest: str, s
         session.add(rec)
     rec.state, rec.request_hash, rec.response_status = "done", digest, status
     rec.response_body, rec.job_id, rec.created_at = body, job_id, utcnow()
-
-
-def purge_idempotency(session: Session, settings: Settings) -> int:
-    cutoff = utcnow() - dt.timedelta(seconds=settings.idempotency_ttl_s)
-    n = session.execute(delete(IdempotencyRecord).where(IdempotencyRecord.created_at < cutoff)).rowcount
-    return int(n or 0)

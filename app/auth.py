@@ -14,9 +14,9 @@ from fastapi.security import APIKeyHeader
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import ApiKey
 from app.deps import get_session
 from app.problems import Unauthorized
+from service.db.models import ApiKey
 
 KEY_HEADER = "X-API-Key"
 

@@ -30,7 +30,7 @@ def _settings(data_dir: str | None):  # noqa: ANN202
 
 
 def _prepare_database(settings) -> None:  # noqa: ANN001
-    from app.db.session import check_migrated, current_revision, get_engine, head_revision, upgrade
+    from service.db.session import check_migrated, current_revision, get_engine, head_revision, upgrade
 
     url = settings.resolved_database_url
     if make_url(url).get_backend_name() == "sqlite":
@@ -42,8 +42,8 @@ def _prepare_database(settings) -> None:  # noqa: ANN001
 
 def _keys(args: argparse.Namespace) -> int:
     from app.auth import create_key
-    from app.db.models import ApiKey, utcnow
-    from app.db.session import session_scope
+    from service.db.models import ApiKey, utcnow
+    from service.db.session import session_scope
 
     settings = _settings(args.data_dir)
     _prepare_database(settings)

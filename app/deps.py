@@ -9,13 +9,13 @@ from typing import TypeVar
 from fastapi import Request
 from sqlalchemy.orm import Session
 
-from app.db.session import get_sessionmaker
-from app.settings import Settings
+from app.settings import ApiSettings
+from service.db.session import get_sessionmaker
 
 T = TypeVar("T")
 
 
-def get_app_settings(request: Request) -> Settings:
+def get_app_settings(request: Request) -> ApiSettings:
     return request.app.state.settings
 
 

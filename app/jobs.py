@@ -10,9 +10,9 @@ import json
 from sqlalchemy import and_, func, or_, select, update
 from sqlalchemy.orm import Session
 
-from app.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, utcnow
 from app.problems import NotFound, Unprocessable
 from app.schemas import ArtifactRead, InputRead, JobError, JobOptions, JobRead
+from service.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, utcnow
 
 
 def job_url(job_id: str) -> str:

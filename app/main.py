@@ -12,12 +12,12 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app import metrics
-from app.db.session import check_migrated
 from app.problems import install_handlers
 from app.routes import artifacts, health, jobs
-from app.settings import Settings, get_settings
-from app.storage import make_upload_store
+from app.settings import ApiSettings, get_settings
 from diffopt_core import __version__
+from service.db.session import check_migrated
+from service.storage import make_upload_store
 
 log = logging.getLogger("diffopt.api")
 
@@ -26,7 +26,7 @@ its 3D world motion (motion.npz, GLB, BVH, report, previews). Authenticate with 
 problem+json."""
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_app(settings: ApiSettings | None = None) -> FastAPI:
     settings = settings or get_settings()
     check_migrated(settings.resolved_database_url)
 

@@ -11,8 +11,8 @@ from prometheus_client.core import GaugeMetricFamily
 from sqlalchemy import func, select
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.db.models import JOB_STATUSES, Job
-from app.db.session import session_scope
+from service.db.models import JOB_STATUSES, Job
+from service.db.session import session_scope
 
 REGISTRY = CollectorRegistry(auto_describe=True)
 REQUESTS = Counter("diffopt_http_requests_total", "HTTP requests", ["method", "route", "status"], registry=REGISTRY)

@@ -7,7 +7,6 @@ failure, so a rejected upload leaves nothing behind. Other parts are small text 
 from __future__ import annotations
 
 import hashlib
-import os
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -149,16 +148,3 @@ async def receive_upload(request: Request, staging_dir: Path, max_bytes: int) ->
         p.out.discard()
         raise Unprocessable("the multipart body ended before the `file` part was complete")
     return p.out
-
-
-def remove_stale_staging(staging_dir: Path, older_than_s: float, now: float) -> int:
-    """Delete staging files left by a crashed API process; returns how many were removed."""
-    removed = 0
-    for entry in staging_dir.glob("*.part") if staging_dir.is_dir() else ():
-        try:
-            if now - entry.stat().st_mtime > older_than_s:
-                os.unlink(entry)
-                removed += 1
-        except FileNotFoundError:
-            pass
-    return removed

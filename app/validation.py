@@ -1,8 +1,8 @@
 """Admission checks on an uploaded file, run before a job is queued.
 
 The kind is told apart by content (`diffopt_core.jobspec.kind_of_head`: a NumPy `.npz` archive is a ZIP); anything
-else must be a video that OpenCV can open. Videos are checked for frame count, fps, size and rotation against `Settings` limits, and
-MP4/MOV/AVI containers for truncation (declared box/chunk sizes larger than the file).
+else must be a video that OpenCV can open. Videos are checked for frame count, fps, size and rotation against the
+`ApiSettings` limits, and MP4/MOV/AVI containers for truncation (declared box/chunk sizes larger than the file).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 import cv2
 
 from app.problems import InvalidInput, UnsupportedMedia
-from app.settings import Settings
+from app.settings import ApiSettings
 from diffopt_core.errors import BundleError, FormatError
 from diffopt_core.io.bundle import load_bundle
 
@@ -57,7 +57,7 @@ def _riff_truncation(path: Path, size: int) -> str | None:
     return None if declared <= size else f"RIFF header declares {declared} bytes, the file has {size}"
 
 
-def validate_video(path: Path, head: bytes, settings: Settings) -> dict[str, Any]:
+def validate_video(path: Path, head: bytes, settings: ApiSettings) -> dict[str, Any]:
     """Open the video, read its properties and its first frame, and check them against the limits."""
     size = path.stat().st_size
     container = container_of(head)
@@ -90,7 +90,7 @@ def validate_video(path: Path, head: bytes, settings: Settings) -> dict[str, Any
     return info
 
 
-def _check_video_limits(info: dict[str, Any], s: Settings) -> None:
+def _check_video_limits(info: dict[str, Any], s: ApiSettings) -> None:
     fps, frames = info["fps"], info["frames"]
     if not fps > 0:
         raise InvalidInput("the video does not state a frame rate", reason="video-limits")

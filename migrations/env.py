@@ -1,19 +1,19 @@
-"""Alembic environment: the URL is the `sqlalchemy.url` set by app.db.session, else DATABASE_URL / the default."""
+"""Alembic environment: the URL is the `sqlalchemy.url` set by service.db.session, else DATABASE_URL / the default."""
 
 from __future__ import annotations
 
 from alembic import context
 
-from app.db.models import Base
-from app.db.session import make_engine
-from app.settings import Settings
+from service.db.models import Base
+from service.db.session import make_engine
+from service.settings import ServiceSettings
 
 config = context.config
 
 
 def _url() -> str:
     url = config.get_main_option("sqlalchemy.url")
-    return url or Settings().resolved_database_url
+    return url or ServiceSettings().resolved_database_url
 
 
 def run_migrations_offline() -> None:

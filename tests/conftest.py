@@ -28,7 +28,7 @@ def shared_data() -> Path:
 
 @pytest.fixture(scope="session")
 def _migrated_sqlite(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from app.db.session import upgrade
+    from service.db.session import upgrade
 
     path = tmp_path_factory.mktemp("sqlite-template") / "template.sqlite3"
     upgrade(f"sqlite:///{path}")
@@ -51,7 +51,7 @@ def pg_url() -> Iterator[str]:
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 
-    from app.db.session import upgrade
+    from service.db.session import upgrade
 
     name = f"diffopt_test_{uuid.uuid4().hex[:12]}"
     admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
@@ -62,7 +62,7 @@ def pg_url() -> Iterator[str]:
         upgrade(url)
         yield url
     finally:
-        from app.db.session import get_engine
+        from service.db.session import get_engine
 
         get_engine(url).dispose()
         with admin.connect() as conn:
@@ -71,14 +71,25 @@ def pg_url() -> Iterator[str]:
         admin.dispose()
 
 
+def stack_settings_class() -> type:
+    """One settings class for a whole test stack: the API's fields and the worker's (one object configures both,
+    as one environment configures a deployment)."""
+    from app.settings import ApiSettings
+    from worker.settings import WorkerSettings
+
+    class StackSettings(ApiSettings, WorkerSettings):
+        """ApiSettings and WorkerSettings together."""
+
+    return StackSettings
+
+
 def service_settings(tmp_path: Path, database_url: str, broker_url: str | None = None, **overrides: object):
     """Settings for a test service rooted in `tmp_path` (no environment involved)."""
-    from app.settings import Settings
 
     values = {"data_dir": tmp_path / "data", "database_url": database_url, "task_queue": f"t-{uuid.uuid4().hex[:8]}"}
     values["broker_url"] = broker_url or f"sqla+sqlite:///{tmp_path / 'broker.sqlite3'}"
     values.update(overrides)
-    return Settings(**values)
+    return stack_settings_class()(**values)
 
 
 def settings_env(settings) -> dict[str, str]:  # noqa: ANN001

@@ -11,10 +11,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
 from app.auth import create_key
-from app.db.models import IdempotencyRecord, Job
-from app.db.session import session_scope
 from app.main import create_app
 from conftest import bundle_bytes, service_settings
+from service.db.models import IdempotencyRecord, Job
+from service.db.session import session_scope
 
 PROBLEM = "application/problem+json"
 
@@ -167,7 +167,7 @@ def test_idempotency_key_replays_conflicts_and_mismatches(api: Api) -> None:
     other = api.new_key("lab-b")  # keys are per API key: the same string is a fresh request for another key
     assert api.post(bundle_bytes(), key=other, headers={"Idempotency-Key": "k1"}).json()["id"] != first.json()["id"]
     from app.admission import claim_idempotency
-    from app.db.models import ApiKey
+    from service.db.models import ApiKey
 
     with session_scope(api.url) as s:  # a first request with key "k2" is in flight
         owner = s.scalar(select(ApiKey).where(ApiKey.name == "lab-a"))
@@ -273,10 +273,10 @@ def test_app_refuses_an_unmigrated_database(tmp_path: Path) -> None:
 
 def test_a_body_model_the_operator_installed_is_accepted(tmp_path: Path, sqlite_url: str,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    from app.settings import Settings
+    from app.settings import ApiSettings
 
     monkeypatch.setenv("DIFFOPT_BODY_MODELS", '["anny-canonical-22", "smpl-neutral"]')
-    assert Settings().body_models == ("anny-canonical-22", "smpl-neutral")
+    assert ApiSettings().body_models == ("anny-canonical-22", "smpl-neutral")
     api = Api(tmp_path, sqlite_url, body_models=("anny-canonical-22", "smpl-neutral"))
     r = api.post(bundle_bytes(), body_model="smpl-neutral")
     assert r.status_code == 202, r.text

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, stack_settings_class
 
 COMPOSE = yaml.safe_load((REPO_ROOT / "docker-compose.yml").read_text())
 SERVICES = COMPOSE["services"]
@@ -35,10 +35,15 @@ def test_services_and_their_order() -> None:
 
 @pytest.mark.parametrize("name", APP_SERVICES)
 def test_environment_is_real_settings_in_production_mode(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    from app.settings import Settings
+    from app.settings import ApiSettings
+    from service.settings import ServiceSettings
+    from worker.settings import WorkerSettings
+
+    Settings = {"api": ApiSettings, "worker": WorkerSettings}.get(name, ServiceSettings)  # noqa: N806
 
     env = {k: re.sub(r"\$\{(\w+):-([^}]*)\}", r"\2", str(v)) for k, v in SERVICES[name]["environment"].items()}
-    fields = {f"DIFFOPT_{f.upper()}" for f in Settings.model_fields} | {"DATABASE_URL", "BROKER_URL", "UPLOAD_DIR"}
+    every = stack_settings_class().model_fields  # one environment configures the whole deployment
+    fields = {f"DIFFOPT_{f.upper()}" for f in every} | {"DATABASE_URL", "BROKER_URL", "UPLOAD_DIR"}
     assert set(env) <= fields, set(env) - fields
     for k in list(__import__("os").environ):
         if k.startswith("DIFFOPT_") or k in ("DATABASE_URL", "BROKER_URL", "UPLOAD_DIR"):
@@ -55,10 +60,10 @@ def test_environment_is_real_settings_in_production_mode(name: str, monkeypatch:
 def test_production_mode_refuses_sqlite(monkeypatch: pytest.MonkeyPatch) -> None:
     from pydantic import ValidationError
 
-    from app.settings import Settings
+    from service.settings import ServiceSettings
 
     with pytest.raises(ValidationError, match="DATABASE_URL"):
-        Settings(environment="production", database_url="sqlite:///x.db", broker_url="redis://r:6379/0")
+        ServiceSettings(environment="production", database_url="sqlite:///x.db", broker_url="redis://r:6379/0")
 
 
 def test_commands_resolve_to_real_entry_points() -> None:
@@ -71,12 +76,12 @@ def test_commands_resolve_to_real_entry_points() -> None:
     assert worker[:3] == ["celery", "-A", "worker.celery_app"] and shutil.which("celery", path=str(bindir))
     from celery import Celery
 
-    celery_app = importlib.import_module(worker[2]).app
+    celery_app = importlib.import_module(worker[2]).celery
     celery_app.loader.import_default_modules()  # what `celery worker` does at start-up (conf.include)
     assert isinstance(celery_app, Celery) and "diffopt.run_job" in celery_app.tasks
-    from app.settings import Settings
+    from worker.settings import WorkerSettings
 
-    assert worker[worker.index("--queues") + 1] == Settings().task_queue
+    assert worker[worker.index("--queues") + 1] == WorkerSettings().task_queue
     conf = celery_app.conf
     assert conf.task_acks_late and conf.task_reject_on_worker_lost and conf.worker_prefetch_multiplier == 1
     migrate = SERVICES["migrate"]["command"]
@@ -85,8 +90,8 @@ def test_commands_resolve_to_real_entry_points() -> None:
 
 def test_dockerfile_ships_what_the_commands_need() -> None:
     text = (REPO_ROOT / "Dockerfile").read_text()
-    for path in ("app", "worker", "diffopt_core", "migrations", "alembic.ini", "pyproject.toml"):
+    for path in ("app", "service", "worker", "diffopt_core", "migrations", "alembic.ini", "pyproject.toml"):
         assert re.search(rf"^COPY .*\b{re.escape(path)}\b", text, re.M), path
         assert (REPO_ROOT / path).exists()
-    assert "pip install -e ." in text  # alembic.ini and migrations/ stay beside app/db/session.py
+    assert "pip install -e ." in text  # alembic.ini and migrations/ stay beside service/db/session.py
     assert re.search(r'^CMD \["uvicorn", "app\.main:create_app", "--factory"', text, re.M)

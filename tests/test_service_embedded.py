@@ -157,7 +157,7 @@ def test_keys_list_and_revoke(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
         assert main(["keys", "revoke", "7"]) == 2 and "no API key with id 7" in capsys.readouterr().err
         assert main(["keys", "create", "--name", " "]) == 2
         from app.auth import lookup_key
-        from app.db.session import session_scope
+        from service.db.session import session_scope
 
         with session_scope(get_settings().resolved_database_url) as s:
             assert lookup_key(s, key) is None  # revoked

@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 from sqlalchemy import create_engine, inspect
 
-from app.db.models import Base
+from service.db.models import Base
 from alembic import command
 
-from app.db.session import alembic_config, current_revision, head_revision
 from conftest import REPO_ROOT
+from service.db.session import alembic_config, current_revision, head_revision
 
 TABLES = {"api_keys", "jobs", "artifacts", "artifact_blobs", "idempotency_records"}
 

@@ -9,10 +9,10 @@ from pathlib import Path
 from kombu import Connection
 
 from app.auth import create_key
-from app.db.models import ApiKey, Job, utcnow
-from app.db.session import session_scope
-from app.storage import LocalUploadStore
 from conftest import service_settings
+from service.db.models import ApiKey, Job, utcnow
+from service.db.session import session_scope
+from service.storage import LocalUploadStore
 from worker import jobstate
 from worker.reaper import reap_once
 

@@ -9,9 +9,9 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 
 from app.auth import create_key
-from app.db.session import session_scope
 from app.main import create_app
 from conftest import bundle_bytes, service_settings
+from service.db.session import session_scope
 
 pytestmark = pytest.mark.service
 

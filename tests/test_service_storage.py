@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from app.storage import LocalUploadStore, S3UploadStore, check_key
+from service.storage import LocalUploadStore, S3UploadStore, check_key
 
 KEY = "0123456789abcdef0123456789abcdef.npz"
 

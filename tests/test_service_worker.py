@@ -18,11 +18,11 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from app.auth import create_key
-from app.db.models import Job
-from app.db.session import session_scope
 from app.main import create_app
 from conftest import REDIS_URL, REPO_ROOT, bundle_bytes, service_settings, settings_env
 from diffopt_core.io.motion import load_motion
+from service.db.models import Job
+from service.db.session import session_scope
 
 pytestmark = pytest.mark.service
 

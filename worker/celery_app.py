@@ -1,6 +1,6 @@
 """The worker's Celery app: `celery -A worker.celery_app worker --concurrency 1`.
 
-Settings (app.celery_config): acks late + reject on worker lost, attempts counted in the database, prefetch 1,
+Settings (service.queue plus the worker_* ones here): acks late + reject on worker lost, attempts counted in the database, prefetch 1,
 Redis visibility timeout above the hard time limit, soft < hard time limits, child recycling. Each worker main
 process runs the reaper (worker.reaper) at start-up and every `reaper_interval_s`.
 """
@@ -13,21 +13,28 @@ import threading
 
 from celery import Celery, signals
 
-from app.celery_config import celery_conf
-from app.settings import get_settings
+from service.queue import queue_conf
+from worker.settings import WorkerSettings, get_settings
 
 log = logging.getLogger("diffopt.worker")
 
 
+def worker_conf(settings: WorkerSettings) -> dict[str, object]:
+    """The queue's settings plus the consumer's own: prefetch 1, child recycling, no task events."""
+    return {**queue_conf(settings), "worker_prefetch_multiplier": 1,
+            "worker_max_tasks_per_child": settings.worker_max_tasks_per_child,
+            "worker_max_memory_per_child": settings.worker_max_memory_per_child_kb,
+            "worker_hijack_root_logger": False, "worker_send_task_events": False}
+
+
 def create_celery() -> Celery:
-    settings = get_settings()
     celery = Celery("diffopt-worker")
-    celery.conf.update(celery_conf(settings))
+    celery.conf.update(worker_conf(get_settings()))
     celery.conf.include = ["worker.tasks"]
     return celery
 
 
-app = create_celery()
+celery = create_celery()
 
 
 @signals.worker_init.connect
@@ -80,12 +87,12 @@ def _start_reaper(**_: object) -> None:
     stop = threading.Event()
     thread = threading.Thread(target=reap_forever, args=(get_settings(), stop), name="diffopt-reaper", daemon=True)
     thread.start()
-    app.conf.diffopt_reaper_stop = stop
+    celery.conf.diffopt_reaper_stop = stop
     log.info("reaper started in pid %d", os.getpid())
 
 
 @signals.worker_shutdown.connect
 def _stop_reaper(**_: object) -> None:
-    stop = getattr(app.conf, "diffopt_reaper_stop", None)
+    stop = getattr(celery.conf, "diffopt_reaper_stop", None)
     if stop is not None:
         stop.set()

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from app.db.models import Artifact, ArtifactBlob, Job, utcnow
-from app.settings import Settings
 from diffopt_core.pipeline import ArtifactFile
+from service.db.models import Artifact, ArtifactBlob, Job, utcnow
+from worker.settings import WorkerSettings
 
 HOST = socket.gethostname()
 
@@ -38,7 +38,7 @@ def pid_alive(pid: int | None) -> bool:
     return True
 
 
-def is_lost(job: Job, settings: Settings) -> bool:
+def is_lost(job: Job, settings: WorkerSettings) -> bool:
     """A running job whose worker is gone: same host and dead pid, or a heartbeat older than the timeout."""
     if job.status != "running":
         return False
@@ -58,7 +58,7 @@ def end_job(session: Session, job: Job, status: str, code: str | None, message: 
     job.worker_pid = None
 
 
-def claim(session: Session, job_id: str, settings: Settings) -> Claim | None:
+def claim(session: Session, job_id: str, settings: WorkerSettings) -> Claim | None:
     """Mark the job running for this process, or return None (ended, running elsewhere, attempts used up)."""
     job = session.scalar(select(Job).where(Job.id == job_id).with_for_update())
     if job is None or job.status in ("succeeded", "failed", "canceled"):

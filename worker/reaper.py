@@ -10,19 +10,18 @@ import time
 
 from sqlalchemy import select
 
-from app.admission import purge_idempotency
-from app.celery_config import send_job
-from app.db.models import FINAL_STATUSES, Job, utcnow
-from app.db.session import session_scope
-from app.settings import Settings
-from app.storage import make_upload_store
-from app.uploads import remove_stale_staging
+from service.db.models import FINAL_STATUSES, Job, utcnow
+from service.db.retention import purge_idempotency
+from service.db.session import session_scope
+from service.queue import send_job
+from service.storage import make_upload_store, remove_stale_staging
 from worker.jobstate import end_job, is_lost, lost_message
+from worker.settings import WorkerSettings
 
 log = logging.getLogger("diffopt.reaper")
 
 
-def reap_once(settings: Settings) -> dict[str, int]:
+def reap_once(settings: WorkerSettings) -> dict[str, int]:
     """One pass; returns counts of requeued, failed and purged items."""
     counts = {"requeued": 0, "failed": 0, "inputs_removed": 0, "idempotency_purged": 0}
     resend: list[str] = []
@@ -48,7 +47,7 @@ def reap_once(settings: Settings) -> dict[str, int]:
     return counts
 
 
-def remove_ended_inputs(settings: Settings) -> int:
+def remove_ended_inputs(settings: WorkerSettings) -> int:
     cutoff = utcnow() - dt.timedelta(seconds=settings.upload_retention_s)
     store = make_upload_store(settings)
     removed = 0
@@ -61,7 +60,7 @@ def remove_ended_inputs(settings: Settings) -> int:
     return removed
 
 
-def reap_forever(settings: Settings, stop: threading.Event) -> None:
+def reap_forever(settings: WorkerSettings, stop: threading.Event) -> None:
     while not stop.is_set():
         try:
             counts = reap_once(settings)

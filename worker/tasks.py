@@ -17,15 +17,15 @@ from pathlib import Path
 from celery.exceptions import SoftTimeLimitExceeded
 from sqlalchemy.exc import OperationalError
 
-from app.celery_config import TASK_NAME
-from app.db.session import get_sessionmaker
-from app.settings import Settings, get_settings
-from app.storage import make_upload_store
 from diffopt_core.errors import CancelledError, DiffoptError
 from diffopt_core.jobspec import PipelineOptions
+from service.db.session import get_sessionmaker
+from service.queue import TASK_NAME
+from service.storage import make_upload_store
 from worker import jobstate
-from worker.celery_app import app
+from worker.celery_app import celery
 from worker.runtime import load_callable, set_torch_threads
+from worker.settings import WorkerSettings, get_settings
 
 log = logging.getLogger("diffopt.worker")
 
@@ -33,7 +33,7 @@ log = logging.getLogger("diffopt.worker")
 class Heartbeat(threading.Thread):
     """Writes the latest progress and the heartbeat every interval; reads the cancel flag back."""
 
-    def __init__(self, settings: Settings, job_id: str) -> None:
+    def __init__(self, settings: WorkerSettings, job_id: str) -> None:
         super().__init__(name=f"heartbeat-{job_id[:8]}", daemon=True)
         self.settings, self.job_id = settings, job_id
         self.stage: str | None = "starting"
@@ -69,14 +69,14 @@ class Heartbeat(threading.Thread):
         self._halt.set()
 
 
-def job_options(raw: dict, settings: Settings) -> PipelineOptions:
+def job_options(raw: dict, settings: WorkerSettings) -> PipelineOptions:
     """The pipeline options of a stored job: the job spec's own mapping, plus this worker's threads and the
     operator's fit overrides for the job's preset."""
     options = PipelineOptions.from_dict(raw, threads=settings.torch_threads)
     return dataclasses.replace(options, fit_overrides=settings.fit_overrides_for(options.preset))
 
 
-@app.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
+@celery.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
 def run_job(self, job_id: str) -> str:  # noqa: ANN001
     settings = get_settings()
     session = get_sessionmaker(settings.resolved_database_url)()
@@ -93,7 +93,7 @@ def run_job(self, job_id: str) -> str:  # noqa: ANN001
     return outcome
 
 
-def execute(settings: Settings, claim: jobstate.Claim) -> str:
+def execute(settings: WorkerSettings, claim: jobstate.Claim) -> str:
     set_torch_threads(settings.torch_threads)
     store = make_upload_store(settings)
     beat = Heartbeat(settings, claim.job_id)
@@ -131,7 +131,7 @@ def execute(settings: Settings, claim: jobstate.Claim) -> str:
         shutil.rmtree(out_dir, ignore_errors=True)
 
 
-def _record(settings: Settings, job_id: str, status: str, code: str | None, message: str | None,
+def _record(settings: WorkerSettings, job_id: str, status: str, code: str | None, message: str | None,
             artifacts: list) -> bool:
     """Store the outcome; if the artifacts cannot be stored, the job fails with that reason instead."""
     session = get_sessionmaker(settings.resolved_database_url)()

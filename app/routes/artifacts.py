@@ -15,12 +15,12 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.auth import require_key
-from app.db.models import ApiKey, Artifact, ArtifactBlob
 from app.deps import get_session, releases_connection
 from app.jobs import artifact_read, get_owned
 from app.problems import NotFound, RangeNotSatisfiable, Unprocessable
 from app.routes.jobs import _problems
 from app.schemas import ArtifactList
+from service.db.models import ApiKey, Artifact, ArtifactBlob
 
 router = APIRouter(prefix="/v1/jobs/{job_id}/artifacts", tags=["artifacts"])
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")

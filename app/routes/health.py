@@ -8,10 +8,10 @@ from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy import text
 
-from app.celery_config import ping_broker
-from app.db.session import check_migrated, get_engine
 from app.metrics import REGISTRY
 from app.problems import NotReady, problem_response
+from service.db.session import check_migrated, get_engine
+from service.queue import ping_broker
 
 router = APIRouter(tags=["health"])
 

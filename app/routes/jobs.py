@@ -13,18 +13,18 @@ from sqlalchemy.orm import Session
 
 from app import admission, metrics
 from app.auth import require_key
-from app.celery_config import send_job
-from app.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
 from app.deps import get_session, releases_connection
 from app.jobs import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
 from app.problems import Conflict, NotReady, Problem, Unprocessable
 from app.schemas import SPEC, JobList, JobOptions, JobRead, ProblemRead
-from app.settings import Settings
-from app.storage import UploadStore
+from app.settings import ApiSettings
 from app.uploads import ReceivedUpload, receive_upload
 from app.validation import validate_bundle, validate_video
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
 from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, MAX_FPS, PRESETS, kind_of_head
+from service.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
+from service.queue import send_job
+from service.storage import UploadStore
 
 log = logging.getLogger("diffopt.api")
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -126,7 +126,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
     return JSONResponse(body, status_code=202, headers={"Location": job_url(job_id)})
 
 
-def _claim(session: Session, owner: ApiKey, key: str, settings: Settings) -> IdempotencyRecord | None:
+def _claim(session: Session, owner: ApiKey, key: str, settings: ApiSettings) -> IdempotencyRecord | None:
     try:
         return admission.claim_idempotency(session, owner, key, settings)
     finally:

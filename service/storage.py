@@ -16,7 +16,7 @@ from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 from typing import Protocol
 
-from app.settings import Settings
+from service.settings import ServiceSettings
 
 KEY_RE = re.compile(r"^[0-9a-f]{32}\.(npz|video)$")
 
@@ -116,9 +116,22 @@ class S3UploadStore:
         return True
 
 
-def make_upload_store(settings: Settings) -> LocalUploadStore | S3UploadStore:
+def make_upload_store(settings: ServiceSettings) -> LocalUploadStore | S3UploadStore:
     if settings.upload_backend == "s3":
-        assert settings.s3_bucket is not None  # checked by Settings
+        assert settings.s3_bucket is not None  # checked by ServiceSettings
         return S3UploadStore(settings.s3_bucket, settings.s3_prefix, settings.s3_endpoint_url,
                              staging_dir=settings.data_dir / "staging")
     return LocalUploadStore(settings.resolved_upload_dir)
+
+
+def remove_stale_staging(staging_dir: Path, older_than_s: float, now: float) -> int:
+    """Delete staging files left by a crashed API process; returns how many were removed."""
+    removed = 0
+    for entry in staging_dir.glob("*.part") if staging_dir.is_dir() else ():
+        try:
+            if now - entry.stat().st_mtime > older_than_s:
+                os.unlink(entry)
+                removed += 1
+        except FileNotFoundError:
+            pass
+    return removed

@@ -1,4 +1,5 @@
-"""Celery settings shared by the API's minimal client and the worker (no torch, no task code here).
+"""The queue: Celery settings shared by the API's minimal client and the worker, and the client that sends a job by
+task name (no torch, no task code here; the worker adds its own `worker_*` settings).
 
 Long CPU jobs: acks late + reject on worker lost (the database counts attempts), prefetch 1, and a Redis
 visibility timeout above the hard time limit so an unacked running job is not handed to a second worker.
@@ -11,12 +12,12 @@ from typing import Any
 
 from celery import Celery
 
-from app.settings import Settings
+from service.settings import ServiceSettings
 
 TASK_NAME = "diffopt.run_job"
 
 
-def transport_options(settings: Settings) -> dict[str, Any]:
+def transport_options(settings: ServiceSettings) -> dict[str, Any]:
     url = settings.resolved_broker_url
     if url.startswith(("sqla+", "sqlalchemy+")):
         # kombu passes these to create_engine; SQLite waits for the writer lock instead of failing at once.
@@ -24,7 +25,8 @@ def transport_options(settings: Settings) -> dict[str, Any]:
     return {"visibility_timeout": settings.visibility_timeout_s}
 
 
-def celery_conf(settings: Settings) -> dict[str, Any]:
+def queue_conf(settings: ServiceSettings) -> dict[str, Any]:
+    """What the sender and the consumers of the queue must agree on (broker, queue, serialiser, acks, limits)."""
     return {
         "broker_url": settings.resolved_broker_url,
         "broker_connection_retry_on_startup": True,
@@ -37,29 +39,24 @@ def celery_conf(settings: Settings) -> dict[str, Any]:
         "task_acks_late": True,
         "task_reject_on_worker_lost": True,
         "task_acks_on_failure_or_timeout": True,
-        "worker_prefetch_multiplier": 1,
         "task_soft_time_limit": settings.soft_time_limit_s,
         "task_time_limit": settings.hard_time_limit_s,
-        "worker_max_tasks_per_child": settings.worker_max_tasks_per_child,
-        "worker_max_memory_per_child": settings.worker_max_memory_per_child_kb,
-        "worker_hijack_root_logger": False,
-        "worker_send_task_events": False,
     }
 
 
 @lru_cache(maxsize=4)
-def _client(settings: Settings) -> Celery:
+def _client(settings: ServiceSettings) -> Celery:
     client = Celery("diffopt-api", set_as_current=False)
-    client.conf.update(celery_conf(settings))
+    client.conf.update(queue_conf(settings))
     return client
 
 
-def send_job(settings: Settings, job_id: str) -> None:
+def send_job(settings: ServiceSettings, job_id: str) -> None:
     """Enqueue one job by task name; the only argument is the job id (the row is the truth)."""
     _client(settings).send_task(TASK_NAME, args=[job_id], queue=settings.task_queue)
 
 
-def ping_broker(settings: Settings, timeout_s: float = 2.0) -> None:
+def ping_broker(settings: ServiceSettings, timeout_s: float = 2.0) -> None:
     """Raise if the broker cannot be reached within `timeout_s`."""
     with _client(settings).connection_for_write() as conn:
         conn.ensure_connection(max_retries=1, interval_start=0, timeout=timeout_s)
