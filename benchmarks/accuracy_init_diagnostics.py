@@ -25,8 +25,8 @@ from diffopt_core.eval.clips import load_mocap_clip, segments
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import initial_motion
-from diffopt_core.fit import init as fit_init
-from diffopt_core.fit.init import prepare_start
+from diffopt_core.fit import start as fit_start
+from diffopt_core.fit.start import prepare_start
 from scale_init import absolute_speed_scale
 
 
@@ -47,7 +47,7 @@ def main() -> int:
     ap.add_argument("--summary", action="store_true", help="mean ± sd per protocol, both scale estimators")
     args = ap.parse_args()
     cfg, body = scenario_preset("emdb-like"), load_body()
-    estimators = {"relative speed (now)": fit_init.stance_foot_scale}
+    estimators = {"relative speed (now)": fit_start.stance_foot_scale}
     if args.summary:
         estimators["absolute speed (before)"] = absolute_speed_scale
         print("| protocol | scale estimator | runs | scale recovery | mean abs log scale error | up error, deg | "
@@ -60,7 +60,7 @@ def main() -> int:
         clips = [load_mocap_clip(p) for p in paths(names)]
         for label, estimator in estimators.items():
             rows = []
-            with mock.patch.object(fit_init, "stance_foot_scale", estimator):
+            with mock.patch.object(fit_start, "stance_foot_scale", estimator):
                 for clip in clips:
                     for seg in segments(clip, cfg.fps, protocol):
                         for seed in args.seeds:

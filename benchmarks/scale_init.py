@@ -6,7 +6,7 @@
 For each corruption group alone (clean, keypoints, pose, SLAM drift) and for the full emdb-like preset: the ratio
 of the estimated to the true scale, and the init's G-MPJPE with the estimated and with the true (oracle) scale.
 `--estimators` compares the stance-foot cost on absolute speeds (the estimator before 2026-12-16) with the one
-on relative speeds (`fit.init.stance_foot_scale`) on five validation clips that are not benchmark clips, for the
+on relative speeds (`fit.start.stance_foot_scale`) on five validation clips that are not benchmark clips, for the
 three scenario presets.
 """
 
@@ -26,7 +26,7 @@ from diffopt_core.eval.protocols import g_mpjpe
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import KeypointNoiseConfig, PoseNoiseConfig, SlamConfig, scenario_preset
 from diffopt_core.fit import initial_motion
-from diffopt_core.fit import init as fit_init
+from diffopt_core.fit import start as fit_start
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared/data/mocap"
 WALK = MOCAP / "bandai/dataset-1/dataset-1_walk_active_001.bvh.gz"
@@ -38,7 +38,7 @@ VALIDATION_CLIPS = ("bandai/dataset-1/dataset-1_walk_active_001.bvh.gz", "cmu/as
 
 def absolute_speed_scale(feet_rel: torch.Tensor, C: torch.Tensor) -> float:
     """The earlier estimator: Geman-McClure (2 cm/frame) on the slowest foot point's absolute speed."""
-    speeds = fit_init.stance_speeds(feet_rel, C)
+    speeds = fit_start.stance_speeds(feet_rel, C)
     if speeds is None:
         return 1.0
     grid, speed = speeds
@@ -47,7 +47,7 @@ def absolute_speed_scale(feet_rel: torch.Tensor, C: torch.Tensor) -> float:
 
 
 def compare_estimators(seeds: list[int]) -> None:
-    estimators = {"absolute speed (before)": absolute_speed_scale, "relative speed (now)": fit_init.stance_foot_scale}
+    estimators = {"absolute speed (before)": absolute_speed_scale, "relative speed (now)": fit_start.stance_foot_scale}
     print("| preset | estimator | estimated / true scale, mean ± sd | mean abs log error | init G-MPJPE (mm) |")
     print("|---|---|---:|---:|---:|")
     clips = [load_mocap_clip(MOCAP / c) for c in VALIDATION_CLIPS]
@@ -60,8 +60,8 @@ def compare_estimators(seeds: list[int]) -> None:
                 sc = make_scenario(clip, cfg, seed=seed, num_frames=frames)
                 true_s = 1.0 / sc.camera.slam_scale
                 for name, estimator in estimators.items():
-                    with mock.patch.object(fit_init, "stance_foot_scale", estimator):
-                        est = fit_init.prepare_start(sc.bundle, load_body()).slam_scale
+                    with mock.patch.object(fit_start, "stance_foot_scale", estimator):
+                        est = fit_start.prepare_start(sc.bundle, load_body()).slam_scale
                         g = g_mpjpe(initial_motion(sc.bundle).joints_world, sc.truth.joints_world)
                     rows[name].append((est / true_s, g))
         for name, vals in rows.items():
@@ -97,10 +97,10 @@ def main() -> None:
         for seed in args.seeds:
             sc = make_scenario(clip, cfg, seed=seed, num_frames=100)
             true_s = 1.0 / sc.camera.slam_scale
-            est = fit_init.prepare_start(sc.bundle, load_body()).slam_scale
+            est = fit_start.prepare_start(sc.bundle, load_body()).slam_scale
             gt = sc.truth.joints_world
             g_est = g_mpjpe(initial_motion(sc.bundle).joints_world, gt)
-            with mock.patch.object(fit_init, "stance_foot_scale", lambda *_: true_s):
+            with mock.patch.object(fit_start, "stance_foot_scale", lambda *_: true_s):
                 g_true = g_mpjpe(initial_motion(sc.bundle).joints_world, gt)
             print(f"| {name} | {seed} | {est / true_s:.2f} | {g_est:.0f} | {g_true:.0f} |", flush=True)
 

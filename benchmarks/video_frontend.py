@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from diffopt_core.video.decode import DecodeConfig
-from diffopt_core.video.preview import write_contact_sheet
+from diffopt_core.video.contact_sheet import write_contact_sheet
 from diffopt_core.video.track import TrackConfig, track_video_detailed
 
 DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))

@@ -249,7 +249,7 @@ def test_smpl_rotations_pose_the_a_pose_body_like_a_t_posed_skeleton() -> None:
 
 
 def test_smpl_axis_angle_bundles_are_tagged_and_converted(tmp_path: Path) -> None:
-    from diffopt_core.fit.init import prepare_start
+    from diffopt_core.fit.start import prepare_start
 
     T = 6
     rot = load_bundle_bytes(tmp_path, bundle_bytes(frames=T)).init_local_rotmats

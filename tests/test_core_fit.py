@@ -80,12 +80,12 @@ def test_noisy_bundle_fit_improves_reprojection_and_global_error(noisy_scene):
     recovered from the feet) it must not drift away."""
     from unittest import mock
 
-    from diffopt_core.fit import init as fit_init
+    from diffopt_core.fit import start as fit_start
 
     b = noisy_scene.bundle
     gt = noisy_scene.truth.joints_world
     m0 = initial_motion(b)
-    with mock.patch.object(fit_init, "stance_foot_scale", lambda *_: 1.0):
+    with mock.patch.object(fit_start, "stance_foot_scale", lambda *_: 1.0):
         raw = initial_motion(b)
     result = fit(b, quick())
     m = result.motion
@@ -194,7 +194,7 @@ def test_slam_scale_is_recovered_under_regressor_noise(seed):
     of a real 100-frame walk (Bandai set 1, not a benchmark clip) to within 12 %; the earlier absolute-speed
     estimator came out 19-22 % short here, and a scale that far off doubles the init's G-MPJPE."""
     from diffopt_core.body.model import load_body
-    from diffopt_core.fit.init import prepare_start
+    from diffopt_core.fit.start import prepare_start
 
     walk = load_mocap_clip(SHARED / "mocap" / "bandai" / "dataset-1" / "dataset-1_walk_active_001.bvh.gz")
     scene = make_scenario(walk, scenario_preset("emdb-like"), seed=seed, num_frames=100)

@@ -17,7 +17,7 @@ from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
 from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path
-from diffopt_core.fit.init import prepare_start
+from diffopt_core.fit.start import prepare_start
 from diffopt_core.odometer import load_default_odometer
 from diffopt_core.odometer.evaluate import contact_f1
 from diffopt_core.odometer.features import targets

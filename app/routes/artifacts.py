@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app.auth import require_key
 from app.deps import get_session, releases_connection
-from app.jobs import artifact_read, get_owned
+from app.repository import artifact_read, get_owned
 from app.problems import NotFound, RangeNotSatisfiable, Unprocessable
 from app.routes.jobs import _problems
 from app.schemas import ArtifactList

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from app import admission, metrics
 from app.auth import require_key
 from app.deps import get_session, releases_connection
-from app.jobs import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
+from app.repository import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
 from app.problems import Conflict, NotReady, Problem, Unprocessable
 from app.schemas import SPEC, JobList, JobOptions, JobRead, ProblemRead
 from app.settings import ApiSettings

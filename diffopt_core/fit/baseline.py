@@ -8,7 +8,7 @@ import numpy as np
 from diffopt_core import __version__
 from diffopt_core.body.model import CanonicalBody, load_body
 from diffopt_core.fit.config import FitConfig, fit_preset
-from diffopt_core.fit.init import prepare_start
+from diffopt_core.fit.start import prepare_start
 from diffopt_core.fit.optimize import recentre
 from diffopt_core.io.bundle import TrackBundle
 from diffopt_core.io.motion import MotionData

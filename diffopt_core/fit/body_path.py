@@ -26,7 +26,7 @@ from scipy.ndimage import gaussian_filter1d
 @dataclass(frozen=True)
 class BodyPathConfig:
     scale: str = "auto"
-    """SLAM scale: "stance-foot" (`fit.init.stance_foot_scale`), "body" (`body_scale`, falling back to the
+    """SLAM scale: "stance-foot" (`fit.start.stance_foot_scale`), "body" (`body_scale`, falling back to the
     stance-foot scale where the trusted camera moves too little) or "auto": the stance-foot scale unless under it
     the person travels at less than `walk_in_place_ratio` of the body's own speed (a walk in place), then the
     body's."""

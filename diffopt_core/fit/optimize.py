@@ -25,7 +25,7 @@ from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
 from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
-from diffopt_core.fit.init import FitStart, floor_height, prepare_start
+from diffopt_core.fit.start import FitStart, floor_height, prepare_start
 from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
                                      root_acceleration, warmup_terms)
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
@@ -300,7 +300,7 @@ def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
 
 
 def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
-    """Origin at the first frame's pelvis on the floor (`fit.init.floor_height`, from the `contacts` when given)."""
+    """Origin at the first frame's pelvis on the floor (`fit.start.floor_height`, from the `contacts` when given)."""
     floor = floor_height(m.joints_world, m.rest_joints, contacts)
     d = np.array([m.root_trans[0, 0], floor, m.root_trans[0, 2]])
     m.root_trans = m.root_trans - d

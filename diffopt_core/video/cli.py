@@ -72,7 +72,7 @@ def _track(args: argparse.Namespace) -> int:
     from diffopt_core.io.bundle import save_bundle  # noqa: PLC0415
     from diffopt_core.video.decode import DecodeConfig  # noqa: PLC0415
     from diffopt_core.video.gravity import GravityConfig  # noqa: PLC0415
-    from diffopt_core.video.preview import write_contact_sheet  # noqa: PLC0415
+    from diffopt_core.video.contact_sheet import write_contact_sheet  # noqa: PLC0415
     from diffopt_core.video.track import TrackConfig, track_video_detailed  # noqa: PLC0415
 
     decode = DecodeConfig()
