@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from diffopt_core.errors import CancelledError, ConfigError, DiffoptError
+from diffopt_core.io.atomic import write_atomic
 from diffopt_core.io.bundle import TrackBundle, load_bundle
 from diffopt_core.jobspec import EXPORTS, PipelineOptions, detect_input_kind
 
@@ -70,14 +70,9 @@ def trim_bundle(bundle: TrackBundle, start_s: float | None, end_s: float | None)
     return dataclasses.replace(bundle, **cut)
 
 
-def _atomic(out_dir: Path, name: str, write: Callable[[Path], Any]) -> ArtifactFile:
-    final = out_dir / name
-    tmp = out_dir / f".tmp.{name}"  # keeps the suffix: some writers choose the format by it
-    try:
-        write(tmp)
-        os.replace(tmp, final)
-    finally:
-        tmp.unlink(missing_ok=True)
+def write_artifact(out_dir: Path, name: str, write: Callable[[Path], Any]) -> ArtifactFile:
+    """Write the artifact `name` into `out_dir` atomically (`io.atomic.write_atomic`) and describe it."""
+    final = write_atomic(out_dir / name, write)
     return ArtifactFile(name, final, MEDIA_TYPES.get(final.suffix, "application/octet-stream"))
 
 
@@ -138,7 +133,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     motion = result.motion
     if on_report is not None:
         on_report(result.report)
-    artifacts = [_atomic(out_dir, "motion.npz", lambda p: save_motion(motion, p))]
+    artifacts = [write_artifact(out_dir, "motion.npz", lambda p: save_motion(motion, p))]
     wanted = [e for e in EXPORTS if e in options.exports and e != "npz"]
     for i, export in enumerate(wanted):
         if cancel():
@@ -153,21 +148,21 @@ def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_pat
             options: PipelineOptions, body: Any) -> list[ArtifactFile]:
     if export == "glb":
         from diffopt_core.io.glb import body_mesh_for, export_glb
-        return [_atomic(out_dir, "motion.glb", lambda p: export_glb(motion, p, body_mesh_for(motion, body)))]
+        return [write_artifact(out_dir, "motion.glb", lambda p: export_glb(motion, p, body_mesh_for(motion, body)))]
     if export == "bvh":
         from diffopt_core.io.bvh_writer import BvhConfig, bvh_metadata, export_bvh
         meta = json.dumps(bvh_metadata(motion), indent=2)  # units and axes: BVH has no place for them
-        return [_atomic(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, BvhConfig(sidecar=False))),
-                _atomic(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
+        return [write_artifact(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, BvhConfig(sidecar=False))),
+                write_artifact(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
     if export == "report":
         doc = {"input_kind": kind, "options": dataclasses.asdict(options), "fit": fit_report}
         text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)
-        return [_atomic(out_dir, "report.json", lambda p: p.write_text(text))]
+        return [write_artifact(out_dir, "report.json", lambda p: p.write_text(text))]
     if export == "previews":
         from diffopt_core.io.previews import plot_trajectory_png, write_overlay_video
         video = input_path if kind == "video" and options.trim_start_s is None else None
-        return [_atomic(out_dir, "trajectory.png", lambda p: plot_trajectory_png(motion, p)),
-                _atomic(out_dir, "overlay.mp4", lambda p: write_overlay_video(motion, p, video=video))]
+        return [write_artifact(out_dir, "trajectory.png", lambda p: plot_trajectory_png(motion, p)),
+                write_artifact(out_dir, "overlay.mp4", lambda p: write_overlay_video(motion, p, video=video))]
     raise DiffoptError(f"unknown export {export!r}")
 
 

@@ -14,10 +14,11 @@ from diffopt_core.eval.alignment import yaw_matrix
 from diffopt_core.eval.clips import clip_name, load_mocap_clip, most_dynamic_start, segments
 from diffopt_core.eval.ground_truth import _CHILD, _PARENT, MocapClip, build_ground_truth, fit_shape
 from diffopt_core.eval.inputs import measure_inputs
-from diffopt_core.eval.scenario import make_scenario, project_points, true_coco_points
+from diffopt_core.eval.scenario import make_scenario, true_coco_points
 from diffopt_core.eval.scenario_config import (CameraConfig, KeypointNoiseConfig, PoseNoiseConfig, SlamConfig,
                                                scenario_preset)
 from diffopt_core.eval.score import score_motion
+from diffopt_core.geometry.arrays import project_points
 from diffopt_core.io.motion import MotionData
 
 WALK = "mocap/bandai/dataset-2/dataset-2_walk_exhausted_003.bvh.gz"

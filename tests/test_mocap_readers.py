@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from diffopt_core.errors import FormatError
+from diffopt_core.geometry.arrays import euler_deg_to_rotmat
 from diffopt_core.io import asfamc, bvh
 
 DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
@@ -89,7 +90,7 @@ def test_bvh_fk_follows_channel_order():
             "  {\n   OFFSET 5 0 0\n  }\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.5\n1 2 3 30 40 50 10 20 70\n")
     m = bvh.parse_bvh(text)
     P = bvh.forward_kinematics(m, scale=1.0)
-    r = lambda ax, d: bvh.euler_deg_to_rotmat(np.array([d]), ax)  # noqa: E731
+    r = lambda ax, d: euler_deg_to_rotmat(np.array([d]), ax)  # noqa: E731
     Ra = r("Z", 30) @ r("X", 40) @ r("Y", 50)
     Rb = r("Y", 10) @ r("X", 20) @ r("Z", 70)
     assert np.allclose(P[0, 0], [1, 2, 3])

@@ -11,7 +11,7 @@ from conftest import bundle_bytes
 from diffopt_core.errors import ConfigError
 from diffopt_core.io.bundle import load_bundle
 from diffopt_core.jobspec import PipelineOptions, detect_input_kind
-from diffopt_core.pipeline import _atomic, run_pipeline, trim_bundle
+from diffopt_core.pipeline import run_pipeline, trim_bundle, write_artifact
 
 
 def test_kind_is_told_by_content_not_name(tmp_path: Path, shared_data: Path) -> None:
@@ -54,8 +54,8 @@ def test_artifacts_appear_only_when_complete(tmp_path: Path) -> None:
         raise OSError("disk full")
 
     with pytest.raises(OSError):
-        _atomic(tmp_path, "motion.glb", failing)
+        write_artifact(tmp_path, "motion.glb", failing)
     assert list(tmp_path.iterdir()) == []
-    art = _atomic(tmp_path, "report.json", lambda p: p.write_text("{}"))
+    art = write_artifact(tmp_path, "report.json", lambda p: p.write_text("{}"))
     assert art.media_type == "application/json" and art.path.read_text() == "{}"
     assert [p.name for p in tmp_path.iterdir()] == ["report.json"]

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from diffopt_core.video.odometry import OdometryConfig, VisualOdometry, kabsch_rotations
+from diffopt_core.geometry.arrays import kabsch_rotations
+from diffopt_core.video.odometry import OdometryConfig, VisualOdometry
 from diffopt_core.video.track import default_intrinsics
 
 DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))

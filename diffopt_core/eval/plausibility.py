@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from diffopt_core.body.canonical import FOOT_JOINTS, PARENTS
-from diffopt_core.camera.pinhole import project_points
 from diffopt_core.eval.alignment import UP_AXIS, EvalInputError, check_points
 from diffopt_core.eval.metrics import M_TO_MM
 from diffopt_core.eval.protocols import jitter
+from diffopt_core.geometry.arrays import project_points
 
 __all__ = ["foot_contacts", "foot_skating", "ground_penetration", "bone_length_std", "reprojection_error",
            "project", "jitter"]

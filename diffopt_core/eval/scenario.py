@@ -17,12 +17,12 @@ import numpy as np
 import torch
 
 from diffopt_core.body.model import CanonicalBody, load_body
-from diffopt_core.camera.pinhole import project_points
 from diffopt_core.eval.alignment import heading_from_rotmats
 from diffopt_core.eval.camera_path import operator_camera, slam_camera
 from diffopt_core.eval.corruption import corrupt_keypoints, corrupt_pose, corrupt_shape
 from diffopt_core.eval.ground_truth import GroundTruth, MocapClip, build_ground_truth
 from diffopt_core.eval.scenario_config import ScenarioConfig
+from diffopt_core.geometry.arrays import project_points
 from diffopt_core.io.bundle import TrackBundle, validate_bundle_arrays
 
 _STREAMS = {"camera": 1, "keypoints": 2, "pose": 3, "shape": 4, "slam": 5}

@@ -20,14 +20,14 @@ from torch import Tensor
 from diffopt_core import __version__
 from diffopt_core.body.canonical import FOOT_JOINTS
 from diffopt_core.body.model import CanonicalBody, load_body
-from diffopt_core.camera.pinhole import project_points
 from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
 from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
-from diffopt_core.fit.start import FitStart, floor_height, prepare_start
 from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
                                      root_acceleration, warmup_terms)
+from diffopt_core.fit.start import FitStart, floor_origin, prepare_start
+from diffopt_core.geometry.arrays import project_points
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
 from diffopt_core.io.bundle import TrackBundle
 from diffopt_core.io.motion import MotionData
@@ -300,9 +300,8 @@ def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
 
 
 def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
-    """Origin at the first frame's pelvis on the floor (`fit.start.floor_height`, from the `contacts` when given)."""
-    floor = floor_height(m.joints_world, m.rest_joints, contacts)
-    d = np.array([m.root_trans[0, 0], floor, m.root_trans[0, 2]])
+    """Origin at the first frame's pelvis on the floor (`fit.start.floor_origin`, from the `contacts` when given)."""
+    d = floor_origin(m.root_trans, m.joints_world, m.rest_joints, contacts)
     m.root_trans = m.root_trans - d
     m.joints_world = m.joints_world - d
     m.cam_t = m.cam_t + np.einsum("tab,b->ta", m.cam_R, d)

@@ -30,6 +30,7 @@ from diffopt_core.body.ik import rotation_between
 from diffopt_core.body.model import CanonicalBody
 from diffopt_core.fit.body_path import (BodyPathConfig, body_scale, camera_from_person, consistency_trust, fuse_path,
                                         mean_speed)
+from diffopt_core.geometry.arrays import fill_gaps
 from diffopt_core.geometry.rotations import heading_angle, yaw_rotmat
 from diffopt_core.io.bundle import TrackBundle
 
@@ -98,14 +99,6 @@ def solve_root_in_camera(kp3d_rel: Tensor, kp2d: Tensor, K: Tensor) -> tuple[Ten
     t = torch.linalg.solve(AtA, (A.transpose(1, 2) @ b[..., None]))[..., 0]
     valid = ((w > 0).sum(1) >= MIN_KEYPOINTS) & (t[:, 2] > MIN_DEPTH_M)
     return t, valid
-
-
-def _interpolate_invalid(values: Tensor, valid: Tensor) -> Tensor:
-    idx = torch.nonzero(valid)[:, 0].numpy()
-    out = values.clone()
-    for d in range(values.shape[1]):
-        out[:, d] = torch.from_numpy(np.interp(np.arange(values.shape[0]), idx, values[idx, d].numpy()))
-    return out
 
 
 def smooth_in_time(x: Tensor, fps: float, sigma_s: float) -> Tensor:
@@ -206,7 +199,7 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
         if int((~valid).sum()):
             warnings.append(f"{int((~valid).sum())} of {T} frames have fewer than {MIN_KEYPOINTS} usable keypoints; "
                             "their initial translation is interpolated")
-        p_cam = _interpolate_invalid(p_cam, valid)
+        p_cam = torch.from_numpy(fill_gaps(p_cam.numpy(), valid.numpy())).to(p_cam.dtype)
 
     Rt = R.transpose(1, 2)
     a = (Rt @ p_cam[..., None])[..., 0]
@@ -238,12 +231,11 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
                                              check=not bundle.cam_static)
         warnings.extend(info.pop("warnings"))
         extra.update(info)
-    joints_w1 = joints_rel + (M @ p_w1[..., None])[..., 0][:, None]
-    floor = floor_height(joints_w1.numpy(), rest.numpy(), None if contacts is None else contacts.numpy())
-    origin = (M @ p_w1[0])
-    origin = torch.stack((origin[0], torch.tensor(floor, dtype=f64), origin[2]))
-
-    x_init = (M @ p_w1[..., None])[..., 0] - origin
+    root_w1 = (M @ p_w1[..., None])[..., 0]
+    joints_w1 = joints_rel + root_w1[:, None]
+    origin = torch.from_numpy(floor_origin(root_w1.numpy(), joints_w1.numpy(), rest.numpy(),
+                                           None if contacts is None else contacts.numpy()))
+    x_init = root_w1 - origin
     theta = theta_cam.clone()
     theta[:, 0] = M @ G_w1[:, 0]
     cam_R = R @ M.T
@@ -303,6 +295,12 @@ def floor_height(joints_world: np.ndarray, rest: np.ndarray, contacts: np.ndarra
         return float(np.median(h[contacts > 0.5]))
     feet = joints_world[:, [JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"]], 1]
     return float(np.quantile(feet, 0.05)) - float(rest[JOINT_INDEX["left_foot"], 1])
+
+
+def floor_origin(root_trans: np.ndarray, joints_world: np.ndarray, rest: np.ndarray,
+                 contacts: np.ndarray | None) -> np.ndarray:
+    """The origin of the fit's world: the first frame's pelvis (x, z) on the floor (`floor_height`), (3,)."""
+    return np.array([root_trans[0, 0], floor_height(joints_world, rest, contacts), root_trans[0, 2]])
 
 
 def raise_no_person() -> None:

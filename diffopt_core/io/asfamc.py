@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.errors import FormatError
-from diffopt_core.io.bvh import euler_deg_to_rotmat, read_text
+from diffopt_core.geometry.arrays import euler_deg_to_rotmat
+from diffopt_core.io.bvh import read_text
 
 _DOFS = ("rx", "ry", "rz")
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from diffopt_core.body.canonical import NUM_COCO, NUM_JOINTS
 from diffopt_core.errors import BundleError
+from diffopt_core.geometry.arrays import axis_angle_to_rotmat
 from diffopt_core.io.atomic import save_npz_atomic
 from diffopt_core.jobspec import MAX_FPS
 
@@ -74,17 +75,6 @@ class TrackBundle:
         if self.cam_static:
             out["cam_static"] = np.bool_(True)
         return out
-
-
-def axis_angle_to_rotmat_np(aa: np.ndarray) -> np.ndarray:
-    """(..., 3) radians -> (..., 3, 3) (Rodrigues)."""
-    theta = np.linalg.norm(aa, axis=-1, keepdims=True)
-    axis = aa / np.maximum(theta, 1e-12)
-    x, y, z = np.moveaxis(axis, -1, 0)
-    zero = np.zeros_like(x)
-    K = np.stack((zero, -z, y, z, zero, -x, -y, x, zero), -1).reshape(aa.shape[:-1] + (3, 3))
-    s, c = np.sin(theta)[..., None], np.cos(theta)[..., None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
 
 
 def _shape_problem(name: str, arr: np.ndarray, expected: tuple) -> str | None:
@@ -151,7 +141,7 @@ def _init_rotations(arrays: Mapping[str, np.ndarray], problems: list[str]) -> np
         if p:
             problems.append(p)
             return None
-        return axis_angle_to_rotmat_np(aa[:, :NUM_JOINTS])  # still T-pose-relative: init_rest_pose says so
+        return axis_angle_to_rotmat(aa[:, :NUM_JOINTS])  # still T-pose-relative: init_rest_pose says so
     problems.append("missing initial pose: need 'init_local_rotmats' (T, 22, 3, 3) or 'smpl_pose_aa' (T, 24, 3)")
     return None
 

@@ -18,6 +18,7 @@ from typing import Literal
 import numpy as np
 
 from diffopt_core.errors import FormatError
+from diffopt_core.geometry.arrays import euler_deg_to_rotmat
 
 _ROT = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -81,28 +82,6 @@ def read_text(path: str | Path) -> str:
         except (OSError, EOFError) as exc:
             raise FormatError(f"corrupt gzip stream: {exc}", str(path)) from exc
     return raw.decode("utf-8", errors="replace")
-
-
-def _axis_rotmats(axis: str, rad: np.ndarray) -> np.ndarray:
-    c, s = np.cos(rad), np.sin(rad)
-    one, zero = np.ones_like(rad), np.zeros_like(rad)
-    rows = {
-        "X": (one, zero, zero, zero, c, -s, zero, s, c),
-        "Y": (c, zero, s, zero, one, zero, -s, zero, c),
-        "Z": (c, -s, zero, s, c, zero, zero, zero, one),
-    }[axis]
-    return np.stack(rows, axis=-1).reshape(rad.shape + (3, 3))
-
-
-def euler_deg_to_rotmat(angles_deg: np.ndarray, order: str) -> np.ndarray:
-    """(..., k) degrees about the axes in `order` (k letters of XYZ) -> R = R_order[0] @ ... @ R_order[k-1]."""
-    rad = np.deg2rad(np.asarray(angles_deg, dtype=np.float64))
-    if not order:
-        return np.broadcast_to(np.eye(3), rad.shape[:-1] + (3, 3)).copy()
-    R = _axis_rotmats(order[0], rad[..., 0])
-    for k in range(1, len(order)):
-        R = R @ _axis_rotmats(order[k], rad[..., k])
-    return R
 
 
 class _Tokens:

@@ -9,15 +9,14 @@ from typing import Any
 import torch
 
 from diffopt_core.errors import FormatError
+from diffopt_core.io.atomic import write_atomic
 
 
 def save_blob(path: str | Path, blob: dict[str, Any]) -> None:
     """Write `blob` to `path` through a temporary file and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    write_atomic(path, lambda tmp: torch.save(blob, tmp))
 
 
 def load_blob(path: str | Path, fmt: str, what: str) -> dict[str, Any]:

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 
 from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
-from diffopt_core.camera.pinhole import project_points
 from diffopt_core.errors import ConfigError, FormatError, VideoError
+from diffopt_core.geometry.arrays import project_points
+from diffopt_core.io.atomic import write_atomic
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,5 @@ def _write_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
     from PIL import Image
 
     images = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=64) for f in frames]
-    tmp = path.with_name(path.name + ".part")
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
-                   duration=max(20, int(round(1000.0 / fps))))
-    tmp.replace(path)
+    write_atomic(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
+                                                  duration=max(20, int(round(1000.0 / fps)))))

@@ -13,7 +13,6 @@ fixtures' copy and over the iClone conversion (docs/mocap.md).
 from __future__ import annotations
 
 import csv
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.errors import ConfigError, DiffoptError
+from diffopt_core.io.atomic import write_atomic
 from diffopt_core.mocap.proportions import to_target_proportions
 from diffopt_core.mocap.resample import resample_linear
 from diffopt_core.mocap.retarget import RetargetConfig, floor_height, load_clip
@@ -173,13 +173,16 @@ def build_dataset(root: Path, out: Path, groups: tuple[str, ...] = ("bandai", "c
         raise ConfigError(f"no usable clips under {root} for groups {list(groups)}")
     offsets = np.concatenate(([0], np.cumsum([len(k) for k in kept]))).astype(np.int64)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    with tmp.open("wb") as fh:
-        np.savez(fh, joints=np.concatenate(kept).astype(np.float32), clip_offsets=offsets,
-                 clip_names=np.array(names), clip_groups=np.array(grps),
-                 clip_licences=np.array([LICENCES[g] for g in grps]), clip_skeletons=np.array(skels),
-                 fps=np.float64(fps), proportions=np.array(proportions))
-    os.replace(tmp, out)
+    arrays = {"joints": np.concatenate(kept).astype(np.float32), "clip_offsets": offsets,
+              "clip_names": np.array(names), "clip_groups": np.array(grps),
+              "clip_licences": np.array([LICENCES[g] for g in grps]), "clip_skeletons": np.array(skels),
+              "fps": np.float64(fps), "proportions": np.array(proportions)}
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as fh:  # a file object: np.savez would add ".npz" to a name without it
+            np.savez(fh, **arrays)
+
+    write_atomic(out, write)
     per_group = {g: (grps.count(g), int(sum(len(k) for k, gg in zip(kept, grps) if gg == g))) for g in set(grps)}
     return DatasetSummary(out=str(out), clips=len(kept), frames=int(offsets[-1]), fps=fps, per_group=per_group,
                           skipped_short=tuple(short), broken=tuple(broken),

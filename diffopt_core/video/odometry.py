@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from diffopt_core.errors import ConfigError
+from diffopt_core.geometry.arrays import kabsch_rotations, pixels_to_rays, rays_to_pixels
 
 
 @dataclass(frozen=True)
@@ -101,31 +102,10 @@ class CameraTrack:
         return np.clip(share * np.clip(self.num_tracks / float(min_tracks), 0.0, 1.0), 0.0, 1.0)
 
 
-def kabsch_rotations(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Rotations (B, 3, 3) with R @ src_i ~ dst_i for bearing sets (B, N, 3)."""
-    H = src.transpose(0, 2, 1) @ dst
-    U, _, Vt = np.linalg.svd(H)
-    V, Ut = Vt.transpose(0, 2, 1), U.transpose(0, 2, 1)
-    V[:, :, 2] *= np.sign(np.linalg.det(V @ Ut))[:, None]
-    return V @ Ut
-
-
-def bearings(points: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(N, 2) pixels -> (N, 3) unit rays."""
-    rays = np.concatenate((points, np.ones((len(points), 1))), axis=1) @ np.linalg.inv(K).T
-    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
-
-
-def project(rays: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(N, 3) rays in front of the camera -> (N, 2) pixels."""
-    p = rays @ K.T
-    return p[:, :2] / p[:, 2:3]
-
-
 def fit_rotation(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, config: OdometryConfig,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """RANSAC rotation-only fit x1 ~ K R K^-1 x0; returns (R, inlier mask)."""
-    b0, b1 = bearings(p0, K), bearings(p1, K)
+    b0, b1 = pixels_to_rays(p0, K), pixels_to_rays(p1, K)
     n = len(p0)
     first = rng.integers(0, n, config.ransac_iters)
     idx = np.stack((first, (first + rng.integers(1, n, config.ransac_iters)) % n), axis=1)
@@ -138,7 +118,7 @@ def fit_rotation(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, config: Odometry
     mask = inl[best]
     for _ in range(2):
         R = kabsch_rotations(b0[mask][None], b1[mask][None])[0]
-        res = np.linalg.norm(project(b0 @ R.T, K) - p1, axis=1)
+        res = np.linalg.norm(rays_to_pixels(b0 @ R.T, K) - p1, axis=1)
         mask = res < max(2.0 * config.ransac_px, np.median(res) * 2.0) if mask.sum() >= 3 else mask
     return R, mask
 
@@ -147,7 +127,7 @@ def relative_pose(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, config: Odometr
                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float, bool]:
     """Pose of camera 1 from camera 0 (x1 = R x0 + t) from matched pixels; returns R, t, parallax px, translating."""
     R, inl = fit_rotation(p0, p1, K, config, rng)
-    resid = np.linalg.norm(project(bearings(p0, K) @ R.T, K) - p1, axis=1)
+    resid = np.linalg.norm(rays_to_pixels(pixels_to_rays(p0, K) @ R.T, K) - p1, axis=1)
     parallax = float(np.median(resid))
     if parallax <= config.parallax_px or len(p0) < 15:
         return R, np.zeros(3), parallax, False
@@ -156,7 +136,7 @@ def relative_pose(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, config: Odometr
         return R, np.zeros(3), parallax, False
     _, R_e, t_e, pmask = cv2.recoverPose(E, p0, p1, K, mask=emask.copy())
     t_e = t_e[:, 0] / max(np.linalg.norm(t_e), 1e-12)
-    b1 = bearings(p1, K)
+    b1 = pixels_to_rays(p1, K)
     # Parallax in radians ~ |t| sin(angle(ray, t)) / depth; with depth 1 this gives |t|.
     sin_theta = np.linalg.norm(np.cross(b1, t_e), axis=1).clip(0.2, 1.0)
     scale = float(np.median(resid / K[0, 0] / sin_theta))

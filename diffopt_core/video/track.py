@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from diffopt_core.errors import VideoError
+from diffopt_core.geometry.arrays import fill_gaps
 from diffopt_core.io.bundle import TrackBundle, validate_bundle_arrays
 from diffopt_core.video.decode import DecodeConfig, VideoInfo, expected_frames, iter_frames, output_fps, probe_video
 from diffopt_core.video.gravity import GravityConfig, align_cameras, estimate_up, world_from_up
@@ -140,11 +141,6 @@ def _run_frames(path: str | Path, info: VideoInfo, config: TrackConfig, K: np.nd
     return LandmarkTrack(np.stack(images), np.stack(worlds), np.array(present)), vo.finish(), frames_kept, timings
 
 
-def _interpolate(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    t = np.arange(len(values))
-    return np.stack([np.interp(t, t[valid], values[valid, k]) for k in range(values.shape[1])], axis=1)
-
-
 def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
                          on_progress: Callable[[int, int], None] | None = None) -> TrackResult:
     """Track one person in a video; raises VideoError for unreadable input or when nobody is found."""
@@ -171,7 +167,7 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
         pelvis = np.zeros((T, 3))
         pelvis[present] = landmarks_to_canonical_joints(world_cam[present], rest)[:, 0]
         pelvis = fill_missing(pelvis, present)
-        root_cam = _interpolate(trans, valid) + pelvis
+        root_cam = fill_gaps(trans, valid) + pelvis
     up, up_source = estimate_up(world_cam, present, cam.R_cam_from_world, fps, config.gravity)
     cam_R, cam_t = align_cameras(cam.R_cam_from_world, cam.t_cam_from_world, world_from_up(up))
     keypoints = mediapipe_to_coco17(lms.image)
