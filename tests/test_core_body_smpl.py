@@ -150,7 +150,7 @@ def _npz(arrays: dict[str, np.ndarray]) -> bytes:
 def test_smplx_npz_with_object_members_and_expression_directions(smpl_like: dict, tmp_path: Path) -> None:
     """smplx's .npz files also hold object arrays (joint2num, part2num) that must not be unpickled, and SMPL-X's
     shapedirs end with expression directions, which are not body shape."""
-    from diffopt_core.body.smpl import _shape_columns, smpl_asset
+    from diffopt_core.body.smpl import shape_columns, smpl_asset
 
     arrays = {k: a for k, a in smpl_like.items() if k != "face_ids"}
     arrays["joint2num"] = np.array({"pelvis": 0}, dtype=object)
@@ -159,7 +159,7 @@ def test_smplx_npz_with_object_members_and_expression_directions(smpl_like: dict
     (tmp_path / "SMPLX_like.npz").write_bytes(buf.getvalue())
     model = read_smpl_model(tmp_path / "SMPLX_like.npz")
     assert "joint2num" not in model and len(model["sha1"]) == 40
-    assert (_shape_columns(10475, 400), _shape_columns(10475, 20), _shape_columns(6890, 300)) == (300, 10, 300)
+    assert (shape_columns(10475, 400), shape_columns(10475, 20), shape_columns(6890, 300)) == (300, 10, 300)
     with pytest.raises(ConfigError, match="components must be at least 1"):
         smpl_asset(model, "x", components=0, face_vertices=tuple(smpl_like["face_ids"]))
 
@@ -197,6 +197,7 @@ def test_imported_asset_follows_the_model_definition(smpl_like: dict, installed:
     np.testing.assert_allclose(body.skin_weights.sum(1), 1.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_fit_and_glb_on_the_imported_body(installed: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from test_export_glb import khronos_validate
 

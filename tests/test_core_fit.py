@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA as SHARED
 from diffopt_core.errors import CancelledError
 from diffopt_core.eval.clips import load_mocap_clip
 from diffopt_core.eval.metrics import mpjpe
@@ -23,7 +24,6 @@ from diffopt_core.fit import fit, fit_preset, initial_motion
 from diffopt_core.io.bundle import save_bundle
 from diffopt_core.io.motion import load_motion
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 WALK = SHARED / "mocap" / "cmu" / "asfamc" / "02" / "02_01.amc.gz"
 ITERS = {"warmup": 60, "guidance": 40, "finetune": 60}
 
@@ -57,6 +57,7 @@ def noisy_scene(clip):
     return make_scenario(clip, cfg, seed=1, start=0, num_frames=60)
 
 
+@pytest.mark.slow
 def test_clean_bundle_fit_recovers_the_motion(clean_scene):
     gt = clean_scene.truth.joints_world
     init = initial_motion(clean_scene.bundle).joints_world
@@ -74,6 +75,7 @@ def _root_error(joints: np.ndarray, gt: np.ndarray) -> float:
     return float(np.nanmean(glamr_errors(joints[:, :1], gt[:, :1], joints, gt, None, None, None, 250)))
 
 
+@pytest.mark.slow
 def test_noisy_bundle_fit_improves_reprojection_and_global_error(noisy_scene):
     """Against the input as given (per-frame poses placed by the perspective solve, SLAM camera at its own
     scale), the fit cuts the reprojection error and the global root error; against its own start (scale already
@@ -100,6 +102,7 @@ def _reprojection(m, bundle) -> float:
     return reprojection_error_px(m, bundle)
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
     it = {"warmup": 5, "guidance": 3, "finetune": 3}
     a = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
@@ -110,6 +113,7 @@ def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
     assert np.abs(a.joints_world - c.joints_world).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_progress_reports_every_stage_and_cancel_stops(noisy_scene):
     seen = []
     fit(noisy_scene.bundle, quick(iters={"warmup": 12, "guidance": 12, "finetune": 12}), on_progress=seen.append)
@@ -138,6 +142,7 @@ def test_every_ablation_runs(noisy_scene, ablation):
     assert result.report["stages"]
 
 
+@pytest.mark.slow
 def test_output_world_is_gravity_aligned_with_origin_on_the_floor(noisy_scene):
     m = fit(noisy_scene.bundle, quick()).motion
     from diffopt_core.body.canonical import JOINT_INDEX as J
@@ -150,6 +155,7 @@ def test_output_world_is_gravity_aligned_with_origin_on_the_floor(noisy_scene):
     assert 0.7 < pelvis_height < 1.2
 
 
+@pytest.mark.slow
 def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
     bundle_path = tmp_path / "walk.npz"
     save_bundle(noisy_scene.bundle, bundle_path)
@@ -166,6 +172,7 @@ def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
     assert [s["stage"] for s in report["stages"]] == ["warmup", "guidance", "finetune"]
 
 
+@pytest.mark.slow
 def test_cli_rejects_a_bad_bundle_with_one_line(tmp_path):
     bad = tmp_path / "bad.npz"
     np.savez(bad, fps=np.float64(-1))

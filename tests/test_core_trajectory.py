@@ -88,6 +88,7 @@ def test_a_static_camera_cannot_explain_a_walk_and_the_path_follows_the_body():
     assert consistency_trust(rel, C_follow, v, fps, cfg).min() == 1.0
 
 
+@pytest.mark.slow
 def test_the_fit_walks_when_the_camera_translation_is_zeroed(follow_scene, odometer):
     bundle = pan_camera(follow_scene.bundle)
     truth = net_walk(follow_scene.truth.joints_world)
@@ -102,6 +103,7 @@ def test_the_fit_walks_when_the_camera_translation_is_zeroed(follow_scene, odome
     assert g_mpjpe(result.motion.joints_world, gt) < 0.6 * g_mpjpe(heuristic.joints_world, gt)
 
 
+@pytest.mark.slow
 def test_planted_ankles_stand_on_the_floor(follow_scene, odometer):
     result = fit(follow_scene.bundle, fit_preset("fast", iters=ITERS, use_prior=False), odometer=odometer)
     m = result.motion
@@ -117,6 +119,7 @@ def test_planted_ankles_stand_on_the_floor(follow_scene, odometer):
     assert result.report["foot_lock"] == "auto"
 
 
+@pytest.mark.slow
 def test_foot_lock_off_is_recorded_and_drops_the_contact_terms(follow_scene, odometer):
     result = fit(follow_scene.bundle, fit_preset("fast", iters={"warmup": 5, "guidance": 3, "finetune": 3},
                                                  use_prior=False, foot_lock="off"), odometer=odometer)
@@ -124,6 +127,7 @@ def test_foot_lock_off_is_recorded_and_drops_the_contact_terms(follow_scene, odo
     assert all("contact_vel" not in s["final"] for s in result.report["stages"])
 
 
+@pytest.mark.slow
 def test_a_static_camera_keeps_its_centre(follow_scene, odometer):
     """A tripod (`cam_static`, what the front-end writes for static and near-static cameras): the fit may turn the
     camera but never moves its centre, even when the input's centres jitter."""

@@ -28,6 +28,7 @@ def tiny_result(walk):
     return run_benchmark([walk], TINY, prior=None)
 
 
+@pytest.mark.slow
 def test_every_method_runs_and_scores(tiny_result):
     table = tiny_result.table()
     assert set(table) == {"bandai/dataset-2/dataset-2_walk_exhausted_003.bvh.gz", "mean"}
@@ -41,6 +42,7 @@ def test_every_method_runs_and_scores(tiny_result):
     assert table["mean"]["diffopt"]["local"]["mpjpe"] != table["mean"]["init"]["local"]["mpjpe"]
 
 
+@pytest.mark.slow
 def test_same_seed_reproduces_the_numbers(walk, tiny_result):
     again = run_benchmark([walk], BenchConfig(**{**TINY.__dict__, "methods": ("init", "diffopt", "no-warmup")}),
                           prior=None)
@@ -49,6 +51,7 @@ def test_same_seed_reproduces_the_numbers(walk, tiny_result):
         assert a[m] == b[m]
 
 
+@pytest.mark.slow
 def test_cli_json_keys(shared_data, tmp_path, capsys):
     from diffopt_core.cli import main
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from conftest import REPO_ROOT as REPO, SHARED_DATA
 from diffopt_core import __version__
 from diffopt_core.body.canonical import JOINT_INDEX, JOINT_NAMES
 from diffopt_core.body.ik import joints_to_local_rotmats
@@ -24,8 +25,6 @@ from diffopt_core.io.bvh import forward_kinematics as bvh_fk
 from diffopt_core.io.bvh import load_bvh
 from diffopt_core.io.motion import MotionData
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", REPO.parent / "shared" / "data"))
 WALK_TAKE = SHARED_DATA / "mocap" / "bandai" / "dataset-1" / "dataset-1_walk_normal_001.bvh.gz"
 
 _BANDAI_TO_CANONICAL = {

@@ -152,6 +152,7 @@ def test_routes_serve_pages_and_refuse_traversal() -> None:
         assert client.get(f"/v1/viewer/static/{bad}").status_code == 404, bad
 
 
+@pytest.mark.slow
 def test_viewer_module_does_not_import_torch() -> None:
     code = "import sys, app.viewer.routes; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import tomllib
 from pathlib import Path
@@ -11,14 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import REPO_ROOT as REPO, SHARED_DATA as DATA
 from diffopt_core.errors import ConfigError
 from diffopt_core.io.bvh import read_text
 from diffopt_core.mocap.cli import register
 from diffopt_core.mocap.dataset import LICENCES, build_dataset
 from diffopt_core.mocap.stats import archive_stats, format_stats
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", REPO.parent / "shared" / "data"))
 MOCAP = DATA / "mocap"
 
 WALK = "bandai/dataset-2/dataset-2_walk_normal_001.bvh.gz"  # 273 frames at 30 fps

@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import csv
 import gzip
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA as DATA
 from diffopt_core.errors import FormatError
 from diffopt_core.geometry.arrays import euler_deg_to_rotmat
 from diffopt_core.io import asfamc, bvh
 
-DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 MOCAP = DATA / "mocap"
 CMU_UNIT = 0.0254 / 0.45
 

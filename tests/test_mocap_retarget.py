@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA as DATA
 from diffopt_core.body.canonical import JOINT_INDEX as J
 from diffopt_core.errors import FormatError
 from diffopt_core.mocap import joint_maps
@@ -16,7 +17,6 @@ from diffopt_core.mocap.calibrate import measure_constants
 from diffopt_core.mocap.resample import resample_linear
 from diffopt_core.mocap.retarget import detect_skeleton, load_clip
 
-DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 MOCAP = DATA / "mocap"
 
 # (file, skeleton id, is a walk whose average speed is checked)

@@ -104,6 +104,7 @@ def test_archive_errors(tmp_path: Path) -> None:
         load_clips(_archive(tmp_path / "a.npz", 4), ("nope",))
 
 
+@pytest.mark.slow
 def test_training_reduces_held_out_loss_on_tiny_data(tmp_path: Path) -> None:
     data = _archive(tmp_path / "syn.npz")
     cfg = TrainConfig(steps=120, batch=8, window=32, warmup=10, lr=2e-3, eval_every=40, val_fraction=0.15,

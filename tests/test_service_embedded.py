@@ -93,6 +93,7 @@ async def concurrent_polls(url: str, headers: dict, job_id: str, n: int) -> list
     return [r.status_code for r in rs]
 
 
+@pytest.mark.slow
 def test_keys_cli_then_serve_survives_a_restart_with_a_queued_job(tmp_path: Path) -> None:
     data = tmp_path / "diffopt-data"
     env = env_for(data)

@@ -11,6 +11,8 @@ import pytest
 
 from conftest import REPO_ROOT
 
+pytestmark = pytest.mark.slow  # each test starts a fresh interpreter (a cold start)
+
 SERVICE_MODULES = ("service.settings", "service.db.models", "service.db.session", "service.db.retention",
                    "service.storage", "service.queue")
 

@@ -24,7 +24,7 @@ from diffopt_core.io.motion import load_motion
 from service.db.models import Job
 from service.db.session import session_scope
 
-pytestmark = pytest.mark.service
+pytestmark = [pytest.mark.service, pytest.mark.slow]  # a real Celery worker per test
 
 TINY = {"iters": {"warmup": 6, "guidance": 3, "finetune": 3}}
 # "default" is made so long that a job is surely still running when the test cancels or kills it; "best" is long

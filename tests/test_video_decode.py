@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import struct
 from pathlib import Path
 
@@ -10,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA as DATA
 from diffopt_core.errors import VideoError
 from diffopt_core.video.decode import DecodeConfig, iter_frames, probe_video, resample_indices
 
-DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 VIDEOS = DATA / "videos"
 
 # (file, width, height, fps, frames) as PROVENANCE.md lists them.

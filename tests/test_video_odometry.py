@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
 import cv2
@@ -11,11 +10,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import SHARED_DATA as DATA
 from diffopt_core.geometry.arrays import kabsch_rotations
 from diffopt_core.video.odometry import OdometryConfig, VisualOdometry
 from diffopt_core.video.track import default_intrinsics
 
-DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 W, H = 480, 270
 
 

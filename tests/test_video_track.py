@@ -11,13 +11,13 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA as DATA
 from diffopt_core.cli import main
 from diffopt_core.errors import VideoError
 from diffopt_core.io.bundle import load_bundle
 from diffopt_core.video.decode import DecodeConfig
 from diffopt_core.video.track import TrackConfig, track_video, track_video_detailed
 
-DATA = Path(os.environ.get("DIFFOPT_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 VIDEOS = DATA / "videos"
 
 if importlib.util.find_spec("mediapipe") is None:

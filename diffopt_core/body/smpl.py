@@ -154,7 +154,7 @@ def _ordered_face_ids(template: np.ndarray, ids: tuple[int, ...]) -> tuple[int, 
     return (nose, *eyes, *ears)
 
 
-def _shape_columns(num_vertices: int, columns: int) -> int:
+def shape_columns(num_vertices: int, columns: int) -> int:
     """How many of `shapedirs`' columns are body shape: SMPL-X appends expression directions (smplx's rule)."""
     if num_vertices == 10475:
         return 300 if columns >= 400 else 10
@@ -171,7 +171,7 @@ def smpl_asset(model: dict[str, np.ndarray], name: str, components: int = 10,
         raise FormatError(f"shapedirs has shape {dirs.shape}, expected ({V}, 3, S)")
     if components < 1:
         raise ConfigError(f"components must be at least 1, got {components}")
-    S = min(components, _shape_columns(V, dirs.shape[2]))
+    S = min(components, shape_columns(V, dirs.shape[2]))
     dirs = np.moveaxis(dirs[:, :, :S], 2, 0)  # (S, V, 3)
     J_reg = np.asarray(model["J_regressor"], dtype=np.float64)
     parents = np.asarray(model["kintree_table"])[0].astype(np.int64)

@@ -21,8 +21,9 @@ from diffopt_core.body.ik import joints_to_local_rotmats
 from diffopt_core.body.model import CanonicalBody, load_body
 from diffopt_core.eval.alignment import EvalInputError
 
-_CHILD = [c for c in range(NUM_JOINTS) if PARENTS[c] >= 0]
-_PARENT = [PARENTS[c] for c in _CHILD]
+BONE_CHILDREN = [c for c in range(NUM_JOINTS) if PARENTS[c] >= 0]
+BONE_PARENTS = [PARENTS[c] for c in BONE_CHILDREN]
+"""Each bone of the canonical skeleton as (BONE_CHILDREN[i], BONE_PARENTS[i]): child joint and parent joint."""
 
 
 @dataclass
@@ -71,7 +72,7 @@ def resample(joints: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
 
 def bone_lengths(joints: np.ndarray) -> np.ndarray:
     """(T, 22, 3) -> (21,) median length of each canonical bone over the clip, metres."""
-    return np.median(np.linalg.norm(joints[:, _CHILD] - joints[:, _PARENT], axis=-1), axis=0)
+    return np.median(np.linalg.norm(joints[:, BONE_CHILDREN] - joints[:, BONE_PARENTS], axis=-1), axis=0)
 
 
 def fit_shape(target_lengths: np.ndarray, body: CanonicalBody, reg: float = 1e-4,
@@ -84,8 +85,8 @@ def fit_shape(target_lengths: np.ndarray, body: CanonicalBody, reg: float = 1e-4
     V = body.num_vertices
     j_mean = body.mean[V:V + NUM_JOINTS].numpy()
     j_basis = body.basis[:, V:V + NUM_JOINTS].numpy()  # (S, 22, 3)
-    d_mean = j_mean[_CHILD] - j_mean[_PARENT]  # (21, 3)
-    d_basis = j_basis[:, _CHILD] - j_basis[:, _PARENT]  # (S, 21, 3)
+    d_mean = j_mean[BONE_CHILDREN] - j_mean[BONE_PARENTS]  # (21, 3)
+    d_basis = j_basis[:, BONE_CHILDREN] - j_basis[:, BONE_PARENTS]  # (S, 21, 3)
     target = np.asarray(target_lengths, dtype=np.float64)
     shape = np.zeros(body.num_shape)
     for _ in range(iters):
