@@ -13,23 +13,30 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sqlalchemy import select
 from sqlalchemy.engine import make_url
 
 from diffopt_core.errors import ConfigError
 
-
-def _settings(data_dir: str | None):  # noqa: ANN202
-    from app.settings import get_settings
-
-    if data_dir:
-        os.environ["DIFFOPT_DATA_DIR"] = str(Path(data_dir).resolve())
-        get_settings.cache_clear()
-    return get_settings()
+if TYPE_CHECKING:
+    from app.settings import ApiSettings
 
 
-def _prepare_database(settings) -> None:  # noqa: ANN001
+def cli_settings(data_dir: str | None) -> ApiSettings:
+    """The environment's settings, with `--data-dir` (when given) in place of DIFFOPT_DATA_DIR."""
+    from app.settings import ApiSettings, get_settings
+
+    return ApiSettings(data_dir=Path(data_dir).resolve()) if data_dir else get_settings()
+
+
+def worker_env(settings: ApiSettings) -> dict[str, str]:
+    """The environment of the worker `diffopt serve` starts: this process's, with the data folder it serves."""
+    return {**os.environ, "DIFFOPT_DATA_DIR": str(settings.data_dir)}
+
+
+def _prepare_database(settings: ApiSettings) -> None:
     from service.db.session import check_migrated, current_revision, get_engine, head_revision, upgrade
 
     url = settings.resolved_database_url
@@ -45,7 +52,7 @@ def _keys(args: argparse.Namespace) -> int:
     from service.db.models import ApiKey, utcnow
     from service.db.session import session_scope
 
-    settings = _settings(args.data_dir)
+    settings = cli_settings(args.data_dir)
     _prepare_database(settings)
     with session_scope(settings.resolved_database_url) as s:
         if args.keys_command == "create":
@@ -92,12 +99,12 @@ def _serve(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)  # the readiness check reads the revision often
-    settings = _settings(args.data_dir)
+    settings = cli_settings(args.data_dir)
     _prepare_database(settings)
     app = create_app(settings)
     worker = None
     if args.workers > 0:
-        worker = subprocess.Popen(worker_command(args.workers, settings.task_queue), env=os.environ.copy())
+        worker = subprocess.Popen(worker_command(args.workers, settings.task_queue), env=worker_env(settings))
     print(f"diffopt serve: API on http://{args.host}:{args.port} (docs at /docs), {args.workers} worker "
           f"process(es), database {make_url(settings.resolved_database_url).render_as_string(hide_password=True)}",
           file=sys.stderr, flush=True)

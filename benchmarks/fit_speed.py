@@ -46,11 +46,13 @@ def child(T: int, preset: str) -> None:
 
     from diffopt_core.fit import fit, fit_preset
     from diffopt_core.prior import load_default_prior
+    from diffopt_core.runtime import set_threads
 
+    set_threads(2)
     bundle = bundle_of_length(T)
     prior = load_default_prior()
     t0 = time.perf_counter()
-    result = fit(bundle, fit_preset(preset, threads=2), prior)
+    result = fit(bundle, fit_preset(preset), prior)
     seconds = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     stages = {s["stage"]: s["seconds"] for s in result.report["stages"]}

@@ -22,6 +22,7 @@ from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
 from diffopt_core.prior import load_default_prior
+from diffopt_core.runtime import set_threads
 
 
 def scores(joints: np.ndarray, gt: np.ndarray) -> list[float]:
@@ -37,6 +38,7 @@ def main() -> None:
     ap.add_argument("--preset", default="emdb-like", help="scenario preset")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
+    set_threads(args.threads)
     variants = json.loads(args.variants)
     prior = load_default_prior()
     results: dict[str, list[list[float]]] = {"init": [], **{json.dumps(v): [] for v in variants}}
@@ -48,7 +50,7 @@ def main() -> None:
             results["init"].append(scores(initial_motion(sc.bundle).joints_world, gt))
             for v in variants:
                 ov = dict(v)
-                cfg = fit_preset(ov.pop("preset", "fast"), threads=args.threads, **ov)
+                cfg = fit_preset(ov.pop("preset", "fast"), **ov)
                 results[json.dumps(v)].append(scores(fit(sc.bundle, cfg, prior).motion.joints_world, gt))
             print(sc.name, seed, {k: [round(x) for x in r[-1]] for k, r in results.items()}, flush=True)
     print(f"mean over {len(results['init'])} scenarios (prior: {getattr(prior, 'name', None)}): MPJPE / G-MPJPE / WA-MPJPE100 mm")

@@ -31,6 +31,7 @@ from diffopt_core.eval.score import score_motion  # noqa: E402
 from diffopt_core.fit import fit, fit_preset, initial_motion  # noqa: E402
 from diffopt_core.odometer import load_default_odometer  # noqa: E402
 from diffopt_core.prior import load_default_prior  # noqa: E402
+from diffopt_core.runtime import set_threads  # noqa: E402
 
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
 VALIDATION_CLIPS = (
@@ -85,6 +86,7 @@ def main() -> int:
     ap.add_argument("--scenario", default="emdb-like")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
+    set_threads(2)
     body, prior, odometer = load_body(), load_default_prior(), load_default_odometer()
     cfg = scenario_preset(args.scenario)
     rows: list[dict] = []
@@ -96,7 +98,7 @@ def main() -> int:
             bundle = pan_camera(scn.bundle) if args.camera == "pan" else scn.bundle
             for variant in args.variants:
                 kind, overrides = VARIANTS[variant]
-                fc = fit_preset(args.preset, seed=seed, threads=2, **overrides)
+                fc = fit_preset(args.preset, seed=seed, **overrides)
                 t0 = time.perf_counter()
                 if kind == "init":
                     motion = initial_motion(bundle, fc, body, odometer=odometer)

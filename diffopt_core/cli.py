@@ -8,11 +8,20 @@ Each entry point names a function `register(subparsers) -> None` that adds one o
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from importlib.metadata import entry_points
+from pathlib import Path
 
 from diffopt_core import __version__
 from diffopt_core.errors import DiffoptError
+
+
+def body_dir_from_env() -> Path | None:
+    """The command line's folder of installed body assets: $DIFFOPT_BODY_DIR (None: the core's default). The one
+    environment variable the commands read; the core takes the folder as an argument."""
+    value = os.environ.get("DIFFOPT_BODY_DIR")
+    return Path(value) if value else None
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:

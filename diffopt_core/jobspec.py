@@ -31,7 +31,8 @@ ZIP_MAGIC = b"PK\x03\x04"
 DEFAULT_PRESET = "default"
 DEFAULT_FOOT_LOCK = "auto"
 DEFAULT_THREADS = 2
-"""torch intra-op threads of one run (the worker's `torch_threads`, the CLI's `--threads`)."""
+"""torch intra-op threads of one run, set by the entry point (the worker's `torch_threads`, the CLI's
+`--threads`), not part of what a job asks for."""
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,6 @@ class PipelineOptions:
     """End of the processed part, seconds from the first frame."""
     exports: tuple[str, ...] = EXPORTS
     """Artifacts to write; motion.npz is always written."""
-    threads: int = DEFAULT_THREADS
-    """torch intra-op threads of the fit."""
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Foot contacts in the fit: one of `FOOT_LOCK_MODES`."""
     fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)

@@ -99,8 +99,10 @@ def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[Pi
 def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = PipelineOptions(),
                  on_progress: Callable[[PipelineProgress], None] | None = None,
                  should_cancel: Callable[[], bool] | None = None,
-                 on_report: Callable[[dict], None] | None = None) -> list[ArtifactFile]:
-    """Run one job; returns the artifacts written into `out_dir` (motion.npz first).
+                 on_report: Callable[[dict], None] | None = None,
+                 body_dir: Path | None = None) -> list[ArtifactFile]:
+    """Run one job; returns the artifacts written into `out_dir` (motion.npz first). `body_dir` is the folder
+    of installed body assets (default `body.model.DEFAULT_BODY_DIR`).
 
     Raises DiffoptError subclasses for bad input (BundleError, VideoError, ConfigError) and CancelledError when
     `should_cancel()` turned true at a check point.
@@ -111,7 +113,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     from diffopt_core.prior import load_default_prior
 
     options.validate()
-    body = body_for(options.body_model)  # before any work: an uninstalled body fails fast
+    body = body_for(options.body_model, body_dir)  # before any work: an uninstalled body fails fast
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cancel = should_cancel or (lambda: False)
@@ -123,8 +125,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
             on_progress(dataclasses.replace(p, fraction=lo + (hi - lo) * min(max(p.fraction, 0.0), 1.0)))
 
     bundle, kind = _load_input(Path(input_path), options, report, cancel)
-    config = fit_preset(options.preset, threads=options.threads, **{"foot_lock": options.foot_lock,
-                                                                     **options.fit_overrides})
+    config = fit_preset(options.preset, **{"foot_lock": options.foot_lock, **options.fit_overrides})
     frames = bundle.num_frames
     result = fit(bundle, config, prior=load_default_prior(),
                  on_progress=lambda p: report(PipelineProgress(f"fit:{p.stage}", p.fraction, p.step, p.total,

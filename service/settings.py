@@ -49,7 +49,7 @@ class ServiceSettings(BaseSettings):
     upload_retention_s: float = 0.0
     """How long an input is kept after its job ended (0 = removed at once)."""
     body_models: tuple[str, ...] = (BODY_MODEL_NAME,)
-    """Body models jobs may ask for: the shipped one plus names installed on every worker in $DIFFOPT_BODY_DIR
+    """Body models jobs may ask for: the shipped one plus names installed on every worker in its `body_dir`
     (`diffopt body import-smpl`), e.g. DIFFOPT_BODY_MODELS='["anny-canonical-22", "smpl-neutral"]'."""
     soft_time_limit_s: float = 3 * 3600.0
     """Soft time limit of one job; the task stops cleanly and the job fails."""

@@ -201,7 +201,7 @@ def test_imported_asset_follows_the_model_definition(smpl_like: dict, installed:
 def test_fit_and_glb_on_the_imported_body(installed: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from test_export_glb import khronos_validate
 
-    from diffopt_core.io.glb import export_glb
+    from diffopt_core.io.glb import body_mesh_for, export_glb
     from diffopt_core.io.motion import load_motion
 
     (tmp_path / "in.npz").write_bytes(bundle_bytes(frames=20))
@@ -211,17 +211,16 @@ def test_fit_and_glb_on_the_imported_body(installed: Path, tmp_path: Path, monke
     motion = load_motion(tmp_path / "fit" / "motion.npz")
     report = json.loads((tmp_path / "fit" / "report.json").read_text())
     assert motion.body_model == "smpl-test" and report["body"]["rest_pose"] == SMPL_T_POSE
-    np.testing.assert_allclose(motion.rest_joints, body_for("smpl-test").rest_joints().numpy(), atol=1e-6)
-    export_glb(motion, tmp_path / "smpl.glb")  # finds the body by the name the motion records
+    smpl = body_for(motion.body_model, installed)  # found by the name the motion records
+    np.testing.assert_allclose(motion.rest_joints, smpl.rest_joints().numpy(), atol=1e-6)
+    export_glb(motion, tmp_path / "smpl.glb", body_mesh_for(motion, smpl))
     issues = khronos_validate(tmp_path / "smpl.glb")["issues"]
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
 
-    monkeypatch.setenv("DIFFOPT_BODY_DIR", str(tmp_path / "elsewhere"))
     with pytest.raises(ConfigError, match="body model 'smpl-test' is not installed.*import-smpl"):
-        export_glb(motion, tmp_path / "again.glb")
+        export_glb(motion, tmp_path / "again.glb")  # the default body folder does not have it
     assert not (tmp_path / "again.glb").exists()
     with pytest.raises(FormatError, match="fitted with body 'smpl-test', not 'anny-canonical-22'"):
-        from diffopt_core.io.glb import body_mesh_for
         body_mesh_for(motion, load_body())
 
 
@@ -275,11 +274,10 @@ def load_bundle_bytes(tmp_path: Path, data: bytes):  # noqa: ANN201
     return load_bundle(path)
 
 
-def test_body_names_resolve_only_to_installed_assets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("DIFFOPT_BODY_DIR", str(tmp_path))
-    assert body_for(None).name == body_for(BODY_MODEL_NAME).name == BODY_MODEL_NAME
+def test_body_names_resolve_only_to_installed_assets(tmp_path: Path) -> None:
+    assert body_for(None).name == body_for(BODY_MODEL_NAME, tmp_path).name == BODY_MODEL_NAME
     with pytest.raises(ConfigError, match=f"is not installed: looked for {tmp_path}/smpl-x.npz"):
-        body_for("smpl-x")
+        body_for("smpl-x", tmp_path)
     with pytest.raises(ConfigError, match="does not exist"):
         body_for(str(tmp_path / "missing.npz"))
 

@@ -142,6 +142,24 @@ def test_every_ablation_runs(noisy_scene, ablation):
     assert result.report["stages"]
 
 
+def test_the_fit_leaves_the_callers_threads_and_random_generator_alone(noisy_scene):
+    import torch
+
+    before_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(123)
+        state = torch.get_rng_state()
+        iters = {"warmup": 3, "guidance": 3, "finetune": 3}
+        a = fit(noisy_scene.bundle, quick(iters=iters)).motion
+        assert torch.get_num_threads() == 1 and torch.equal(torch.get_rng_state(), state)
+        torch.manual_seed(456)  # another caller state: the fit's own draws still follow its seed
+        b = fit(noisy_scene.bundle, quick(iters=iters)).motion
+        np.testing.assert_array_equal(a.joints_world, b.joints_world)
+    finally:
+        torch.set_num_threads(before_threads)
+
+
 @pytest.mark.slow
 def test_output_world_is_gravity_aligned_with_origin_on_the_floor(noisy_scene):
     m = fit(noisy_scene.bundle, quick()).motion

@@ -164,3 +164,17 @@ def test_keys_list_and_revoke(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
             assert lookup_key(s, key) is None  # revoked
     finally:
         get_settings.cache_clear()
+
+
+def test_the_data_dir_flag_leaves_the_environment_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    from app.cli import cli_settings, worker_env
+    from diffopt_core.cli import main
+
+    for name in ("DATABASE_URL", "BROKER_URL", "DIFFOPT_DATA_DIR"):
+        monkeypatch.delenv(name, raising=False)
+    before = dict(os.environ)
+    assert main(["keys", "--data-dir", str(tmp_path), "create", "--name", "lab-b"]) == 0
+    assert (tmp_path / "diffopt.sqlite3").is_file() and dict(os.environ) == before
+    assert worker_env(cli_settings(str(tmp_path)))["DIFFOPT_DATA_DIR"] == str(tmp_path.resolve())
+

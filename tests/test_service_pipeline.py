@@ -40,11 +40,11 @@ def test_options_are_checked() -> None:
     PipelineOptions().validate()
 
 
-def test_an_uninstalled_body_fails_before_any_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("DIFFOPT_BODY_DIR", str(tmp_path / "bodies"))
+def test_an_uninstalled_body_fails_before_any_work(tmp_path: Path) -> None:
     (tmp_path / "in.npz").write_bytes(bundle_bytes())
-    with pytest.raises(ConfigError, match=r"body model 'smpl' is not installed: looked for .*smpl\.npz"):
-        run_pipeline(tmp_path / "in.npz", tmp_path / "out", PipelineOptions(body_model="smpl"))
+    with pytest.raises(ConfigError, match=r"body model 'smpl' is not installed: looked for .*bodies/smpl\.npz"):
+        run_pipeline(tmp_path / "in.npz", tmp_path / "out", PipelineOptions(body_model="smpl"),
+                     body_dir=tmp_path / "bodies")
     assert not (tmp_path / "out").exists()
 
 

@@ -46,38 +46,22 @@ def _preload(**_: object) -> None:
     from diffopt_core.body.model import body_for
     from diffopt_core.errors import DiffoptError
     from diffopt_core.prior import load_default_prior
+    from diffopt_core.runtime import threads
 
-    with _single_thread():  # no torch thread pool may exist in a process that forks
+    with threads(1):  # no torch thread pool may exist in a process that forks
         for name in get_settings().body_models:
             try:
-                body_for(name)
+                body_for(name, get_settings().body_dir)
             except DiffoptError as exc:  # jobs asking for it fail with this message; the worker still serves
                 log.error("body model %r is configured but not usable: %s", name, exc)
         load_default_prior()
 
 
-def _single_thread():  # noqa: ANN202
-    import contextlib
-
-    import torch
-
-    @contextlib.contextmanager
-    def scope():  # noqa: ANN202
-        before = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            yield
-        finally:
-            torch.set_num_threads(before)
-
-    return scope()
-
-
 @signals.worker_process_init.connect
 def _limit_threads(**_: object) -> None:
-    from worker.runtime import set_torch_threads
+    from diffopt_core.runtime import set_threads
 
-    set_torch_threads(get_settings().torch_threads)
+    set_threads(get_settings().torch_threads, inter_op=1)
 
 
 @signals.worker_ready.connect

@@ -1,24 +1,10 @@
-"""Process-level set-up of a job runner: CPU threads and the pipeline callable."""
+"""The pipeline callable a worker runs (`WorkerSettings.pipeline`); its threads come from `diffopt_core.runtime`."""
 
 from __future__ import annotations
 
 import importlib
-import os
 from collections.abc import Callable
 from functools import lru_cache
-
-
-def set_torch_threads(n: int) -> None:
-    """Limit torch (and BLAS/OpenMP) to the worker's CPU share."""
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(n)
-    import torch
-
-    torch.set_num_threads(n)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:  # already set in this process
-        pass
 
 
 @lru_cache(maxsize=4)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from functools import lru_cache
+from pathlib import Path
 
 from pydantic import model_validator
 
@@ -32,6 +33,8 @@ class WorkerSettings(ServiceSettings):
     """Jobs a worker child runs before it is replaced (bounds memory growth)."""
     worker_max_memory_per_child_kb: int = 8 * 1024 * 1024
     """Resident memory after which a worker child is replaced."""
+    body_dir: Path | None = None
+    """Folder of the body assets installed on this worker (`diffopt body import-smpl`); default ~/.diffopt/bodies."""
     pipeline: str = "diffopt_core.pipeline:run_pipeline"
     """`module:function` the worker runs for a job."""
     fit_overrides: str = ""

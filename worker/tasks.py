@@ -24,7 +24,7 @@ from service.queue import TASK_NAME
 from service.storage import make_upload_store
 from worker import jobstate
 from worker.celery_app import celery
-from worker.runtime import load_callable, set_torch_threads
+from worker.runtime import load_callable
 from worker.settings import WorkerSettings, get_settings
 
 log = logging.getLogger("diffopt.worker")
@@ -70,9 +70,9 @@ class Heartbeat(threading.Thread):
 
 
 def job_options(raw: dict, settings: WorkerSettings) -> PipelineOptions:
-    """The pipeline options of a stored job: the job spec's own mapping, plus this worker's threads and the
-    operator's fit overrides for the job's preset."""
-    options = PipelineOptions.from_dict(raw, threads=settings.torch_threads)
+    """The pipeline options of a stored job: the job spec's own mapping, plus the operator's fit overrides for
+    the job's preset."""
+    options = PipelineOptions.from_dict(raw)
     return dataclasses.replace(options, fit_overrides=settings.fit_overrides_for(options.preset))
 
 
@@ -94,7 +94,9 @@ def run_job(self, job_id: str) -> str:  # noqa: ANN001
 
 
 def execute(settings: WorkerSettings, claim: jobstate.Claim) -> str:
-    set_torch_threads(settings.torch_threads)
+    from diffopt_core.runtime import set_threads  # torch: loaded only where a job runs
+
+    set_threads(settings.torch_threads, inter_op=1)
     store = make_upload_store(settings)
     beat = Heartbeat(settings, claim.job_id)
     beat.start()
@@ -104,7 +106,8 @@ def execute(settings: WorkerSettings, claim: jobstate.Claim) -> str:
         pipeline = load_callable(settings.pipeline)
         with store.materialize(claim.input_key) as input_path:
             artifacts = pipeline(input_path, out_dir, job_options(claim.options, settings),
-                                 on_progress=beat.update, should_cancel=beat.cancel.is_set)
+                                 on_progress=beat.update, should_cancel=beat.cancel.is_set,
+                                 body_dir=settings.body_dir)
         status, code, message = "succeeded", None, None
     except CancelledError as exc:
         status, code, message = "canceled", "canceled", str(exc) or "canceled by the owner"

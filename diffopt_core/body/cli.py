@@ -7,10 +7,11 @@ from pathlib import Path
 
 
 def _import_smpl(args: argparse.Namespace) -> int:
-    from diffopt_core.body.model import body_dir, load_body
+    from diffopt_core.body.model import DEFAULT_BODY_DIR, load_body
     from diffopt_core.body.smpl import import_smpl
+    from diffopt_core.cli import body_dir_from_env
 
-    out = args.out or body_dir() / f"{args.name}.npz"
+    out = args.out or (body_dir_from_env() or DEFAULT_BODY_DIR) / f"{args.name}.npz"
     arrays = import_smpl(args.model, out, args.name, args.components,
                          tuple(args.face_vertices) if args.face_vertices else None)
     body = load_body(str(Path(out).resolve()))
@@ -23,11 +24,12 @@ def _import_smpl(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from diffopt_core.body.model import BODY_MODEL_NAME, body_dir, load_body
+    from diffopt_core.body.model import BODY_MODEL_NAME, DEFAULT_BODY_DIR, load_body
+    from diffopt_core.cli import body_dir_from_env
     from diffopt_core.errors import DiffoptError
 
     print(f"{BODY_MODEL_NAME}\t(shipped)")
-    for path in sorted(body_dir().glob("*.npz")):
+    for path in sorted((body_dir_from_env() or DEFAULT_BODY_DIR).glob("*.npz")):
         try:
             body = load_body(str(path))
             print(f"{body.name}\t{path}\t{body.rest_pose}, {body.num_shape} shape components")

@@ -8,7 +8,6 @@ The optimisation only needs `rest_joints` and `forward_kinematics`; vertices are
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -21,8 +20,9 @@ from diffopt_core.body.canonical import BODY_MODEL_NAME, BODY_NAME_PATTERN, JOIN
 from diffopt_core.errors import ConfigError, FormatError
 
 ASSET_PATH = Path(__file__).with_name("assets") / "canonical_body.npz"
-BODY_DIR_ENV = "DIFFOPT_BODY_DIR"
-"""Folder of user-built body assets (`<name>.npz`, e.g. from `diffopt body import-smpl`); default ~/.diffopt/bodies."""
+DEFAULT_BODY_DIR = Path.home() / ".diffopt" / "bodies"
+"""Folder of user-built body assets (`<name>.npz`, e.g. from `diffopt body import-smpl`) unless the caller names
+another (the CLI's and the worker's DIFFOPT_BODY_DIR)."""
 A_POSE = "a-pose"
 SMPL_T_POSE = "smpl-t-pose"
 REST_POSES = (A_POSE, SMPL_T_POSE)
@@ -186,13 +186,9 @@ def _load_body(path: str, stamp: int | None) -> CanonicalBody:
     return body
 
 
-def body_dir() -> Path:
-    """Where `body_for` looks up user-built assets by name."""
-    return Path(os.environ.get(BODY_DIR_ENV) or Path.home() / ".diffopt" / "bodies")
-
-
-def body_for(spec: str | None = None) -> CanonicalBody:
-    """The body named `spec`: None or the shipped name, a user-built asset `<body_dir>/<spec>.npz`, or a path."""
+def body_for(spec: str | None = None, body_dir: Path | None = None) -> CanonicalBody:
+    """The body named `spec`: None or the shipped name, a user-built asset `<body_dir>/<spec>.npz` (default
+    `DEFAULT_BODY_DIR`), or a path."""
     if spec in (None, "", BODY_MODEL_NAME):
         return load_body()
     as_path = Path(spec)
@@ -200,10 +196,10 @@ def body_for(spec: str | None = None) -> CanonicalBody:
         if not as_path.is_file():
             raise ConfigError(f"body asset {spec} does not exist")
         return load_body(str(as_path.resolve()))
-    installed = body_dir() / f"{spec}.npz"
+    installed = Path(body_dir or DEFAULT_BODY_DIR) / f"{spec}.npz"
     if not installed.is_file():
         raise ConfigError(f"body model {spec!r} is not installed: looked for {installed} (build it with "
-                          f"`diffopt body import-smpl MODEL --name {spec}`, or set {BODY_DIR_ENV}); "
+                          f"`diffopt body import-smpl MODEL --name {spec}`, or set DIFFOPT_BODY_DIR); "
                           f"the shipped body is {BODY_MODEL_NAME!r}")
     body = load_body(str(installed))
     if body.name != spec:

@@ -61,7 +61,7 @@ class BenchConfig:
     iters: tuple[int, int, int] | None = None
     """Override of the stage iterations (warm-up, guidance, fine-tune), e.g. for a smoke run."""
     threads: int = 1
-    """Torch threads per fit."""
+    """Torch threads per fit, set by the entry point that runs the benchmark (`runtime.set_threads`)."""
     with_vertices: bool = True
     """Compute MPVPE and G-MPVPE (skinning costs about 1.5 s per 100 frames per method)."""
 
@@ -128,7 +128,7 @@ def _mean_metrics(records: list[RunRecord], with_vertices: bool) -> dict[str, di
 def fit_config_for(method: str, cfg: BenchConfig, seed: int) -> FitConfig:
     """The FitConfig of `method` (for `init` it only sets the recorded config of the baseline motion)."""
     overrides = METHODS[method]
-    base: dict[str, object] = {"seed": int(seed), "threads": cfg.threads}
+    base: dict[str, object] = {"seed": int(seed)}
     if cfg.iters is not None:
         base["iters"] = {"warmup": cfg.iters[0], "guidance": cfg.iters[1], "finetune": cfg.iters[2]}
     return fit_preset(cfg.fit_preset, **base, **(overrides or {}))

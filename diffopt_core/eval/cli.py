@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from diffopt_core import __version__
 from diffopt_core.errors import ConfigError
@@ -25,6 +24,7 @@ from diffopt_core.eval.inputs import FIGURES, measure_inputs
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import PRESETS, scenario_preset
 from diffopt_core.eval.tables import load_result, per_clip_table, summary_table, write_json
+from diffopt_core.runtime import set_threads
 
 
 def held_out_names(prior: object | None) -> list[str] | None:
@@ -83,7 +83,7 @@ def _prior_steps(prior: object | None) -> int | None:
 def _bench(args: argparse.Namespace) -> int:
     from diffopt_core.prior import load_default_prior, load_prior
 
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     cfg = BenchConfig(preset=args.preset, seeds=tuple(args.seeds), protocol=args.protocol,
                       methods=tuple(args.methods), max_frames=args.max_frames, fit_preset=args.fit_preset,
                       iters=tuple(args.iters) if args.iters else None, threads=args.threads,

@@ -9,7 +9,7 @@ import tomllib
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
-from diffopt_core.jobspec import DEFAULT_PRESET, FOOT_LOCK_MODES, PRESETS
+from diffopt_core.jobspec import DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS
 
 
 def _load_config_file(path: Path) -> dict:
@@ -43,14 +43,17 @@ def run_fit(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from diffopt_core.body.model import body_for
+    from diffopt_core.cli import body_dir_from_env
     from diffopt_core.fit import fit
     from diffopt_core.io.atomic import write_bytes_atomic
     from diffopt_core.io.bundle import load_bundle
     from diffopt_core.io.motion import save_motion
     from diffopt_core.prior import load_default_prior
+    from diffopt_core.runtime import set_threads
 
+    set_threads(args.threads)
     bundle = load_bundle(args.bundle)
-    body = body_for(args.body)
+    body = body_for(args.body, body_dir_from_env())
     cfg = build_config(args)
     prior = load_default_prior() if cfg.use_prior else None
     args.out.mkdir(parents=True, exist_ok=True)
@@ -89,5 +92,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="foot contacts from the body odometer in stages 2-3 (default auto)")
     p.add_argument("--body", default=None, metavar="NAME|PATH",
                    help="body model: an installed name (`diffopt body list`) or an asset .npz; default the shipped one")
+    p.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the fit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_fit)

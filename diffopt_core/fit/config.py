@@ -13,7 +13,7 @@ from typing import Literal
 from diffopt_core.errors import ConfigError
 from diffopt_core.field.motion_field import FieldConfig
 from diffopt_core.fit.body_path import BodyPathConfig
-from diffopt_core.jobspec import DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS
+from diffopt_core.jobspec import DEFAULT_FOOT_LOCK, DEFAULT_PRESET, FOOT_LOCK_MODES, PRESETS
 STRICT_FACTOR = 10.0
 """`foot_lock="strict"` multiplies the contact weights by this and locks every frame the odometer calls more
 likely planted than not."""
@@ -88,8 +88,6 @@ class FitConfig:
     """Before stage 1, solve the field's output layers by ridge regression to the initial motion."""
     closed_form_ridge: float = 0.1
     """Ridge strength of that solve, relative to the mean feature energy (larger = smoother start)."""
-    threads: int = DEFAULT_THREADS
-    """torch intra-op threads."""
     start: Literal["heuristic", "body"] = "body"
     """"body": the path from the body odometer fused with the trusted camera (`fit.body_path`); "heuristic": the
     camera-based start (the benchmark's `init`). Without an installed odometer "body" falls back, with a warning."""

@@ -32,6 +32,7 @@ from diffopt_core.geometry.rotations import rotmat_to_rot6d
 from diffopt_core.io.bundle import TrackBundle
 from diffopt_core.io.motion import MotionData
 from diffopt_core.prior.interface import MotionPrior
+from diffopt_core.runtime import seeded
 
 CURVE_EVERY = 10
 
@@ -205,14 +206,19 @@ def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior
     """Recover the global motion of `bundle` on `body` (default: the shipped canonical body).
 
     `odometer` (default: the shipped one) gives the body path and the foot contacts when `config.start` is "body".
-    Same config (seed) and inputs give the same result.
+    Same config (seed) and inputs give the same result. Runs on the caller's torch threads (`runtime.set_threads`)
+    and leaves the caller's random generator as it was.
     """
+    cfg = config or fit_preset()
+    with seeded(cfg.seed):
+        return _fit(bundle, cfg, prior, on_progress, should_cancel, body or load_body(), odometer)
+
+
+def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
+         on_progress: Callable[[Progress], None] | None, should_cancel: Callable[[], bool] | None,
+         body: CanonicalBody, odometer) -> FitResult:  # noqa: ANN001 (BodyOdometer | None)
     from diffopt_core.odometer import load_default_odometer
 
-    cfg = config or fit_preset()
-    body = body or load_body()
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
     t_start = time.perf_counter()
     if cfg.start == "body" and odometer is None:
         odometer = load_default_odometer()

@@ -20,6 +20,7 @@ from diffopt_core.odometer.data import NOISE_PRESETS, Arrays, build_arrays, samp
 from diffopt_core.odometer.features import SL_CONTACT, TARGET_DIM
 from diffopt_core.odometer.model import BodyOdometer, OdometerConfig, OdometerNet, save_odometer
 from diffopt_core.prior.dataset import load_clips, split_clips
+from diffopt_core.runtime import set_threads
 
 VAL_FRACTION = 0.05
 """The prior's by-clip split (`prior.dataset.is_held_out`), so neither model saw the benchmark's clips."""
@@ -99,7 +100,7 @@ def train(archive: str | Path, out: str | Path, cfg: TrainConfig, resume: str | 
           command: str = "", log=print) -> BodyOdometer:
     """Train (or continue) a run in `out`; writes out/odometer.pt, out/state.pt and out/history.json."""
     out = Path(out)
-    torch.set_num_threads(cfg.threads)
+    set_threads(cfg.threads)  # a training run is its own batch job: its config owns the process
     torch.manual_seed(cfg.seed)
     train_a, val_a, held = _data(Path(archive), out, cfg.seed)
     in_mean, in_std, out_mean, out_std = (t.to(cfg.device) for t in _stats(train_a))

@@ -10,12 +10,12 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import torch
 
 from diffopt_core.prior.checkpoint import load_checkpoint
 from diffopt_core.prior.denoiser import DenoiserConfig
 from diffopt_core.prior.regularise import CorruptionConfig, RegulariseConfig
 from diffopt_core.prior.sds import DEFAULT_CHECKPOINT, SDSConfig
+from diffopt_core.runtime import set_threads
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -54,7 +54,7 @@ def _load(path: str | None):
 
 def _sample(args: argparse.Namespace) -> int:
     from diffopt_core.prior.sample import sample_motions, save_samples
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     model = _load(args.checkpoint)
     joints = sample_motions(model, args.num, args.frames, args.ddim_steps, args.seed)
     save_samples(args.out, joints, args.ddim_steps, args.seed, "diffopt-prior")
@@ -68,7 +68,7 @@ def _sample(args: argparse.Namespace) -> int:
 
 def _eval(args: argparse.Namespace) -> int:
     from diffopt_core.prior import evaluate as ev
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     model = _load(args.checkpoint)
     clips = ev.held_out_clips(model, args.data)
     report: dict = {"checkpoint": str(args.checkpoint or DEFAULT_CHECKPOINT), "held_out_clips": len(clips),

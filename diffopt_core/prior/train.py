@@ -23,6 +23,7 @@ from diffopt_core.prior.checkpoint import save_checkpoint
 from diffopt_core.prior.dataset import (WindowSampler, clip_features, feature_stats, load_clips, split_clips)
 from diffopt_core.prior.denoiser import Denoiser, DenoiserConfig, parameter_count
 from diffopt_core.prior.diffusion import Diffusion
+from diffopt_core.runtime import set_threads
 
 VAL_T = (10, 100, 300, 500, 700, 900)
 
@@ -108,7 +109,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
     """Train on the archive `data`, writing prior.pt, history.json and loss_curve.png into `out`."""
     if cfg.window > cfg.denoiser.max_frames or cfg.window < 16:
         raise ConfigError(f"window must be in [16, {cfg.denoiser.max_frames}], got {cfg.window}")
-    torch.set_num_threads(cfg.threads)
+    set_threads(cfg.threads)  # a training run is its own batch job: its config owns the process
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     out = Path(out)

@@ -52,7 +52,7 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--out", type=Path, required=True, help="output directory")
     _add_video_options(r)
     r.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS, help="fit preset")
-    r.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the fit")
+    r.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the run")
     r.add_argument("--exports", default=None, help=f"comma-separated subset of {','.join(EXPORTS)} (default all)")
     r.add_argument("--foot-lock", default=DEFAULT_FOOT_LOCK, choices=FOOT_LOCK_MODES,
                    help=f"foot contacts from the body odometer in the fit (default {DEFAULT_FOOT_LOCK})")
@@ -64,8 +64,7 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
 def run_options(args: argparse.Namespace) -> PipelineOptions:
     """The job spec of a `diffopt run` command line."""
     return PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
-                           exports=parse_exports(args.exports), threads=args.threads, body_model=args.body,
-                           foot_lock=args.foot_lock)
+                           exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock)
 
 
 def _track(args: argparse.Namespace) -> int:
@@ -106,7 +105,10 @@ def _track(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from diffopt_core.pipeline import PipelineProgress, run_pipeline  # noqa: PLC0415
+    from diffopt_core.cli import body_dir_from_env  # noqa: PLC0415
+    from diffopt_core.runtime import set_threads  # noqa: PLC0415
 
+    set_threads(args.threads)
     options = run_options(args)
 
     last = {"stage": "", "fraction": -1.0}
@@ -120,7 +122,8 @@ def _run(args: argparse.Namespace) -> int:
         for w in report.get("warnings", []):
             print(f"warning: {w}", file=sys.stderr, flush=True)
 
-    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress, on_report=warn)
+    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress, on_report=warn,
+                             body_dir=body_dir_from_env())
     for a in artifacts:
         print(a.path)
     return 0
