@@ -13,7 +13,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,13 @@ from diffopt_core.errors import CancelledError, ConfigError, DiffoptError
 from diffopt_core.io.atomic import write_atomic
 from diffopt_core.io.bundle import TrackBundle, load_bundle
 from diffopt_core.jobspec import EXPORTS, PipelineOptions, detect_input_kind
+
+if TYPE_CHECKING:
+    from diffopt_core.fit import FitConfig
+    from diffopt_core.io.bvh_writer import BvhConfig
+    from diffopt_core.io.glb import GlbConfig
+    from diffopt_core.prior import SDSConfig
+    from diffopt_core.video.track import TrackConfig
 
 MEDIA_TYPES = {".npz": "application/x-npz", ".glb": "model/gltf-binary", ".bvh": "application/x-bvh",
                ".json": "application/json", ".png": "image/png", ".mp4": "video/mp4"}
@@ -39,6 +46,29 @@ class ArtifactFile:
     """Where it is."""
     media_type: str
     """IANA media type."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The whole configuration of one run (track + fit + SDS + export), recorded in report.json."""
+
+    options: PipelineOptions
+    """What the job or the command line asked for (the job spec)."""
+    fit: FitConfig
+    """The fit: the preset with the job's foot lock and the operator's overrides applied."""
+    sds: SDSConfig | None = None
+    """Score distillation settings of the motion prior; None when no prior was loaded."""
+    track: TrackConfig | None = None
+    """The video front-end's settings; None for a bundle input."""
+    glb: GlbConfig | None = None
+    """The GLB exporter's settings, when a GLB was asked for."""
+    bvh: BvhConfig | None = None
+    """The BVH exporter's settings, when a BVH was asked for."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every part as plain values (nested dataclasses as mappings, None for a part that did not run)."""
+        return {f.name: None if (v := getattr(self, f.name)) is None else dataclasses.asdict(v)
+                for f in dataclasses.fields(self)}
 
 
 @dataclass
@@ -77,23 +107,21 @@ def write_artifact(out_dir: Path, name: str, write: Callable[[Path], Any]) -> Ar
 
 
 def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[PipelineProgress], None],
-                should_cancel: Callable[[], bool]) -> tuple[TrackBundle, str]:
-    kind = detect_input_kind(input_path)
-    if kind == "bundle":
+                should_cancel: Callable[[], bool]) -> tuple[TrackBundle, TrackConfig | None]:
+    if detect_input_kind(input_path) == "bundle":
         bundle = load_bundle(input_path)
         if options.fps is not None:
             bundle = dataclasses.replace(bundle, fps=float(options.fps))
-        return trim_bundle(bundle, options.trim_start_s, options.trim_end_s), kind
-    from diffopt_core.video.track import track_video  # the video front-end; imports cv2 / keypoint models
+        return trim_bundle(bundle, options.trim_start_s, options.trim_end_s), None
+    from diffopt_core.video.track import track_config, track_video  # the video front-end: cv2, keypoint models
 
     def on_track(done: int, total: int) -> None:
         if should_cancel():
             raise CancelledError("canceled during video tracking")
         report(PipelineProgress("track", done / max(total, 1), done, total, total))
 
-    bundle = track_video(input_path, fps=options.fps, trim_start_s=options.trim_start_s,
-                         trim_end_s=options.trim_end_s, on_progress=on_track)
-    return bundle, kind
+    config = track_config(fps=options.fps, trim_start_s=options.trim_start_s, trim_end_s=options.trim_end_s)
+    return track_video(input_path, config, on_progress=on_track), config
 
 
 def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = PipelineOptions(),
@@ -110,7 +138,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     from diffopt_core.body.model import body_for
     from diffopt_core.fit import fit, fit_preset
     from diffopt_core.io.motion import save_motion
-    from diffopt_core.prior import load_default_prior
+    from diffopt_core.prior import SDSConfig, load_default_prior
 
     options.validate()
     body = body_for(options.body_model, body_dir)  # before any work: an uninstalled body fails fast
@@ -124,10 +152,13 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
         if on_progress is not None:
             on_progress(dataclasses.replace(p, fraction=lo + (hi - lo) * min(max(p.fraction, 0.0), 1.0)))
 
-    bundle, kind = _load_input(Path(input_path), options, report, cancel)
-    config = fit_preset(options.preset, **{"foot_lock": options.foot_lock, **options.fit_overrides})
+    bundle, track = _load_input(Path(input_path), options, report, cancel)
+    prior = load_default_prior(SDSConfig())
+    run = export_configs(RunConfig(options=options, track=track, sds=None if prior is None else prior.config,
+                                   fit=fit_preset(options.preset, **{"foot_lock": options.foot_lock,
+                                                                     **options.fit_overrides})))
     frames = bundle.num_frames
-    result = fit(bundle, config, prior=load_default_prior(),
+    result = fit(bundle, run.fit, prior=prior,
                  on_progress=lambda p: report(PipelineProgress(f"fit:{p.stage}", p.fraction, p.step, p.total,
                                                                frames)),
                  should_cancel=cancel, body=body)
@@ -140,28 +171,48 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
         if cancel():
             raise CancelledError("canceled while writing the exports")
         report(PipelineProgress(f"export:{export}", i / len(wanted), i, len(wanted), frames))
-        artifacts.extend(_export(export, motion, result.report, out_dir, Path(input_path), kind, options, body))
+        artifacts.extend(_export(export, motion, result.report, out_dir, Path(input_path), run, body))
     report(PipelineProgress("export:done", 1.0, len(wanted), len(wanted), frames))
     return artifacts
 
 
-def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_path: Path, kind: str,
-            options: PipelineOptions, body: Any) -> list[ArtifactFile]:
+def export_configs(run: RunConfig) -> RunConfig:
+    """`run` with the settings of the exporters its options ask for (the pipeline writes the BVH's sidecar
+    itself, as an artifact of its own)."""
+    changes: dict[str, Any] = {}
+    if "glb" in run.options.exports:
+        from diffopt_core.io.glb import GlbConfig
+        changes["glb"] = GlbConfig()
+    if "bvh" in run.options.exports:
+        from diffopt_core.io.bvh_writer import BvhConfig
+        changes["bvh"] = BvhConfig(sidecar=False)
+    return dataclasses.replace(run, **changes)
+
+
+def write_report(out_dir: Path, run: RunConfig, fit_report: dict[str, Any]) -> ArtifactFile:
+    """report.json, the one report of a job, `diffopt run` and `diffopt fit`: the input kind, the run's whole
+    config tree (`RunConfig.to_dict`) and the fit's own report."""
+    doc = {"input_kind": "bundle" if run.track is None else "video", "config": run.to_dict(), "fit": fit_report}
+    text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)
+    return write_artifact(Path(out_dir), "report.json", lambda p: p.write_text(text))
+
+
+def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_path: Path, run: RunConfig,
+            body: Any) -> list[ArtifactFile]:
     if export == "glb":
         from diffopt_core.io.glb import body_mesh_for, export_glb
-        return [write_artifact(out_dir, "motion.glb", lambda p: export_glb(motion, p, body_mesh_for(motion, body)))]
+        return [write_artifact(out_dir, "motion.glb",
+                               lambda p: export_glb(motion, p, body_mesh_for(motion, body), run.glb))]
     if export == "bvh":
-        from diffopt_core.io.bvh_writer import BvhConfig, bvh_metadata, export_bvh
-        meta = json.dumps(bvh_metadata(motion), indent=2)  # units and axes: BVH has no place for them
-        return [write_artifact(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, BvhConfig(sidecar=False))),
+        from diffopt_core.io.bvh_writer import bvh_metadata, export_bvh
+        meta = json.dumps(bvh_metadata(motion, run.bvh), indent=2)  # units and axes: BVH has no place for them
+        return [write_artifact(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, run.bvh)),
                 write_artifact(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
     if export == "report":
-        doc = {"input_kind": kind, "options": dataclasses.asdict(options), "fit": fit_report}
-        text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)
-        return [write_artifact(out_dir, "report.json", lambda p: p.write_text(text))]
+        return [write_report(out_dir, run, fit_report)]
     if export == "previews":
         from diffopt_core.io.previews import plot_trajectory_png, write_overlay_video
-        video = input_path if kind == "video" and options.trim_start_s is None else None
+        video = input_path if run.track is not None and run.options.trim_start_s is None else None
         return [write_artifact(out_dir, "trajectory.png", lambda p: plot_trajectory_png(motion, p)),
                 write_artifact(out_dir, "overlay.mp4", lambda p: write_overlay_video(motion, p, video=video))]
     raise DiffoptError(f"unknown export {export!r}")

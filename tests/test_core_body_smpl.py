@@ -210,7 +210,7 @@ def test_fit_and_glb_on_the_imported_body(installed: Path, tmp_path: Path, monke
                  "--iters", "3", "2", "2", "--no-prior", "--quiet"]) == 0
     motion = load_motion(tmp_path / "fit" / "motion.npz")
     report = json.loads((tmp_path / "fit" / "report.json").read_text())
-    assert motion.body_model == "smpl-test" and report["body"]["rest_pose"] == SMPL_T_POSE
+    assert motion.body_model == "smpl-test" and report["fit"]["body"]["rest_pose"] == SMPL_T_POSE
     smpl = body_for(motion.body_model, installed)  # found by the name the motion records
     np.testing.assert_allclose(motion.rest_joints, smpl.rest_joints().numpy(), atol=1e-6)
     export_glb(motion, tmp_path / "smpl.glb", body_mesh_for(motion, smpl))

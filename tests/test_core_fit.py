@@ -187,7 +187,7 @@ def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
     m = load_motion(out / "motion.npz")
     assert m.num_frames == 60 and m.local_rotmats.shape == (60, 22, 3, 3)
     report = json.loads((out / "report.json").read_text())
-    assert [s["stage"] for s in report["stages"]] == ["warmup", "guidance", "finetune"]
+    assert [s["stage"] for s in report["fit"]["stages"]] == ["warmup", "guidance", "finetune"]
 
 
 @pytest.mark.slow

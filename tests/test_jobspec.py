@@ -70,7 +70,7 @@ def test_every_layer_caps_the_frame_rate_at_the_spec(tmp_path: Path) -> None:
 
 
 def test_defaults_agree_from_the_api_through_the_worker_and_the_cli(tmp_path: Path) -> None:
-    from diffopt_core.video.cli import run_options
+    from diffopt_core.pipeline_cli import run_options
 
     stored = JobOptions().model_dump()  # what the API writes into the job row
     from_worker = worker_options(stored, tmp_path)
@@ -83,7 +83,7 @@ def test_defaults_agree_from_the_api_through_the_worker_and_the_cli(tmp_path: Pa
 @pytest.mark.parametrize("preset", jobspec.PRESETS)
 def test_each_preset_reaches_the_fit_unchanged(preset: str, tmp_path: Path) -> None:
     from diffopt_core.fit.config import PRESET_ITERS, fit_preset
-    from diffopt_core.video.cli import run_options
+    from diffopt_core.pipeline_cli import run_options
 
     options = worker_options(JobOptions(preset=preset, exports=["glb"]).model_dump(), tmp_path)
     cli = run_options(subcommand("run").parse_args(["v.mp4", "--out", "o", "--preset", preset, "--exports", "glb"]))

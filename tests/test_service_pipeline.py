@@ -1,7 +1,8 @@
-"""diffopt_core.pipeline without the fit: input-kind detection, trimming, option checks, atomic artifact writes."""
+"""diffopt_core.pipeline: input-kind detection, trimming, option checks, atomic artifact writes, the one report.json."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -59,3 +60,23 @@ def test_artifacts_appear_only_when_complete(tmp_path: Path) -> None:
     art = write_artifact(tmp_path, "report.json", lambda p: p.write_text("{}"))
     assert art.media_type == "application/json" and art.path.read_text() == "{}"
     assert [p.name for p in tmp_path.iterdir()] == ["report.json"]
+
+
+def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> None:
+    from diffopt_core.cli import main
+
+    (tmp_path / "in.npz").write_bytes(bundle_bytes())
+    iters = {"warmup": 2, "guidance": 1, "finetune": 1}
+    run_pipeline(tmp_path / "in.npz", tmp_path / "run",
+                 PipelineOptions(preset="fast", exports=("report", "bvh"), fit_overrides={"iters": iters}))
+    assert main(["fit", str(tmp_path / "in.npz"), "--out", str(tmp_path / "fit"), "--preset", "fast",
+                 "--iters", "2", "1", "1", "--quiet"]) == 0
+    run, fit = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("run", "fit"))
+    assert set(run) == set(fit) == {"input_kind", "config", "fit"} and run["input_kind"] == fit["input_kind"]
+    assert set(run["config"]) == set(fit["config"]) == {"options", "track", "fit", "sds", "glb", "bvh"}
+    assert run["config"]["track"] is None and run["input_kind"] == "bundle"  # a bundle: nothing was tracked
+    assert run["config"]["fit"] == fit["config"]["fit"] and run["config"]["fit"]["iters"] == iters
+    assert run["config"]["sds"] == fit["config"]["sds"] and run["config"]["sds"]["t_max"] > 0
+    assert run["config"]["bvh"]["sidecar"] is False and fit["config"]["bvh"] is None  # only what was written
+    assert set(run["fit"]) == set(fit["fit"]) and run["fit"]["stages"]
+

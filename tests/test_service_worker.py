@@ -121,9 +121,11 @@ def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
     assert motion.local_rotmats.shape == (24, 22, 3, 3) and motion.joints_world.shape == (24, 22, 3)
     assert np.isfinite(motion.joints_world).all() and motion.fps == 30.0
     report = client.get(arts["report.json"]["url"], headers=h).json()
-    assert report["input_kind"] == "bundle" and report["options"]["preset"] == "fast"
-    assert report["options"]["fit_overrides"] == TINY  # the worker's configuration reached the fit
-    assert report["options"]["foot_lock"] == "strict" and report["fit"]["foot_lock"] == "strict"  # so did the job's
+    options = report["config"]["options"]
+    assert report["input_kind"] == "bundle" and options["preset"] == "fast"
+    assert options["fit_overrides"] == TINY  # the worker's configuration reached the fit
+    assert options["foot_lock"] == "strict" and report["fit"]["foot_lock"] == "strict"  # so did the job's
+    assert report["config"]["fit"]["foot_lock"] == "strict" and report["config"]["glb"] is not None
     assert client.get(arts["motion.glb"]["url"], headers=h).content[:4] == b"glTF"
     assert client.get(arts["motion.npz"]["url"], headers=h | {"If-None-Match": r.headers["etag"]}).status_code == 304
     part = client.get(arts["motion.npz"]["url"], headers=h | {"Range": "bytes=10-99"})

@@ -122,3 +122,18 @@ def test_unshipped_model_is_refused() -> None:
 
     with pytest.raises(VideoError, match="only the full model"):
         PoseEstimator(PoseConfig(model_complexity=0), (640, 360), 30.0)
+
+
+@pytest.mark.slow
+def test_a_video_run_records_its_tracking_config(tmp_path: Path) -> None:
+    from diffopt_core.jobspec import PipelineOptions
+    from diffopt_core.pipeline import run_pipeline
+
+    options = PipelineOptions(preset="fast", fps=12.0, trim_end_s=1.0, exports=("report",),
+                              fit_overrides={"iters": {"warmup": 2, "guidance": 1, "finetune": 1}})
+    run_pipeline(VIDEOS / "juggle_static.mp4", tmp_path, options)
+    report = json.loads((tmp_path / "report.json").read_text())
+    track = report["config"]["track"]
+    assert report["input_kind"] == "video" and report["config"]["options"]["fps"] == 12.0
+    assert track["decode"]["fps"] == 12.0 and track["decode"]["end_s"] == 1.0  # the job's trim and rate
+    assert track["fov_deg"] == TrackConfig().fov_deg and report["fit"]["frames"] == 12

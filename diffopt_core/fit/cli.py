@@ -1,4 +1,5 @@
-"""`diffopt fit BUNDLE --out DIR`: run the three-stage fit on a track bundle; writes motion.npz and report.json."""
+"""`diffopt fit BUNDLE --out DIR`: run the three-stage fit on a track bundle; writes motion.npz and report.json
+(the same report as `diffopt run`: `pipeline.write_report`)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import tomllib
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
-from diffopt_core.jobspec import DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS
+from diffopt_core.jobspec import DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS, PipelineOptions
 
 
 def _load_config_file(path: Path) -> dict:
@@ -23,9 +24,8 @@ def _load_config_file(path: Path) -> dict:
         raise ConfigError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}") from None
 
 
-def build_config(args: argparse.Namespace):
-    from diffopt_core.fit import config_from_dict
-
+def config_data(args: argparse.Namespace) -> dict:
+    """The fit's settings from the command line: the --config file's, then the flags', with the preset named."""
     data = _load_config_file(args.config) if args.config else {}
     data.setdefault("preset", args.preset)
     if args.iters is not None:
@@ -36,7 +36,7 @@ def build_config(args: argparse.Namespace):
         data["use_prior"] = False
     if args.foot_lock is not None:
         data["foot_lock"] = args.foot_lock
-    return config_from_dict(data)
+    return data
 
 
 def run_fit(args: argparse.Namespace) -> int:
@@ -44,18 +44,23 @@ def run_fit(args: argparse.Namespace) -> int:
 
     from diffopt_core.body.model import body_for
     from diffopt_core.cli import body_dir_from_env
-    from diffopt_core.fit import fit
-    from diffopt_core.io.atomic import write_bytes_atomic
+    from diffopt_core.fit import config_from_dict, fit
     from diffopt_core.io.bundle import load_bundle
     from diffopt_core.io.motion import save_motion
-    from diffopt_core.prior import load_default_prior
+    from diffopt_core.pipeline import RunConfig, write_report
+    from diffopt_core.prior import SDSConfig, load_default_prior
     from diffopt_core.runtime import set_threads
 
     set_threads(args.threads)
     bundle = load_bundle(args.bundle)
     body = body_for(args.body, body_dir_from_env())
-    cfg = build_config(args)
-    prior = load_default_prior() if cfg.use_prior else None
+    data = config_data(args)
+    cfg = config_from_dict(data)
+    prior = load_default_prior(SDSConfig()) if cfg.use_prior else None
+    overrides = {k: v for k, v in data.items() if k not in ("preset", "foot_lock")}
+    options = PipelineOptions(preset=data["preset"], body_model=body.name, exports=("npz", "report"),
+                              foot_lock=cfg.foot_lock, fit_overrides=overrides)
+    run = RunConfig(options=options, fit=cfg, sds=None if prior is None else prior.config)
     args.out.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=1000, unit="", bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
                file=sys.stderr, disable=args.quiet)
@@ -68,7 +73,7 @@ def run_fit(args: argparse.Namespace) -> int:
     result = fit(bundle, cfg, prior, on_progress=on_progress, body=body)
     bar.close()
     save_motion(result.motion, args.out / "motion.npz")
-    write_bytes_atomic(args.out / "report.json", json.dumps(result.report, indent=2).encode())
+    write_report(args.out, run, result.report)
     r = result.report
     print(f"fitted {r['frames']} frames at {r['fps']:g} fps in {r['seconds_total']:.1f} s; "
           f"prior {'ON (' + str(r['prior']['name']) + ')' if r['prior']['used'] else 'OFF'}; "

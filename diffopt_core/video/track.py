@@ -188,14 +188,19 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
     return TrackResult(bundle, info, lms, cam, up, up_source, timings, previews)
 
 
-def track_video(path: str | Path, config: TrackConfig | None = None, *, fps: float | None = None,
-                trim_start_s: float | None = None, trim_end_s: float | None = None,
-                on_progress: Callable[[int, int], None] | None = None) -> TrackBundle:
-    """The bundle only (what `diffopt_core.pipeline` calls); keyword overrides replace `config.decode` fields."""
+def track_config(config: TrackConfig | None = None, *, fps: float | None = None, trim_start_s: float | None = None,
+                 trim_end_s: float | None = None) -> TrackConfig:
+    """`config` (default `TrackConfig()`) with the given frame rate and trim in place of its `decode` fields."""
     import dataclasses  # noqa: PLC0415
 
     config = config or TrackConfig()
     overrides = {k: v for k, v in (("fps", fps), ("start_s", trim_start_s), ("end_s", trim_end_s)) if v is not None}
-    if overrides:
-        config = dataclasses.replace(config, decode=dataclasses.replace(config.decode, **overrides))
+    return dataclasses.replace(config, decode=dataclasses.replace(config.decode, **overrides)) if overrides else config
+
+
+def track_video(path: str | Path, config: TrackConfig | None = None, *, fps: float | None = None,
+                trim_start_s: float | None = None, trim_end_s: float | None = None,
+                on_progress: Callable[[int, int], None] | None = None) -> TrackBundle:
+    """The bundle only; keyword overrides replace `config.decode` fields (`track_config`)."""
+    config = track_config(config, fps=fps, trim_start_s=trim_start_s, trim_end_s=trim_end_s)
     return track_video_detailed(path, config, on_progress).bundle

@@ -1,0 +1,65 @@
+"""`diffopt run INPUT --out DIR`: track (for a video), fit and export, the pipeline the service's worker runs.
+
+Prints the progress and the fit's warnings to stderr and the written artifacts to stdout; report.json (when
+exported) records the run's whole configuration (`pipeline.RunConfig`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from diffopt_core.body.canonical import BODY_MODEL_NAME
+from diffopt_core.jobspec import (DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, EXPORTS, FOOT_LOCK_MODES,
+                                  PRESETS, PipelineOptions, parse_exports)
+from diffopt_core.video.cli import add_video_options
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the `run` subcommand."""
+    r = subparsers.add_parser("run", help="video or bundle -> motion.npz, GLB, BVH, report (track + fit + export)",
+                              description="Track (for a video), fit and export: the pipeline the service's worker runs.")
+    r.add_argument("input", type=Path, help="a video or a track bundle (.npz)")
+    r.add_argument("--out", type=Path, required=True, help="output directory")
+    add_video_options(r)
+    r.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS, help="fit preset")
+    r.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the run")
+    r.add_argument("--exports", default=None, help=f"comma-separated subset of {','.join(EXPORTS)} (default all)")
+    r.add_argument("--foot-lock", default=DEFAULT_FOOT_LOCK, choices=FOOT_LOCK_MODES,
+                   help=f"foot contacts from the body odometer in the fit (default {DEFAULT_FOOT_LOCK})")
+    r.add_argument("--body", default=BODY_MODEL_NAME, metavar="NAME",
+                   help="body model: the shipped one or a name installed by `diffopt body import-smpl`")
+    r.set_defaults(func=_run)
+
+
+def run_options(args: argparse.Namespace) -> PipelineOptions:
+    """The job spec of a `diffopt run` command line."""
+    return PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
+                           exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from diffopt_core.cli import body_dir_from_env  # noqa: PLC0415
+    from diffopt_core.pipeline import PipelineProgress, run_pipeline  # noqa: PLC0415
+    from diffopt_core.runtime import set_threads  # noqa: PLC0415
+
+    set_threads(args.threads)
+    options = run_options(args)
+
+    last = {"stage": "", "fraction": -1.0}
+
+    def progress(p: PipelineProgress) -> None:
+        if p.stage != last["stage"] or p.fraction - last["fraction"] >= 0.02:
+            last.update(stage=p.stage, fraction=p.fraction)
+            print(f"[{p.fraction * 100:5.1f}%] {p.stage} {p.step}/{p.total}", file=sys.stderr, flush=True)
+
+    def warn(report: dict) -> None:
+        for w in report.get("warnings", []):
+            print(f"warning: {w}", file=sys.stderr, flush=True)
+
+    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress, on_report=warn,
+                             body_dir=body_dir_from_env())
+    for a in artifacts:
+        print(a.path)
+    return 0
