@@ -32,6 +32,7 @@ import numpy as np
 from diffopt_core.body.canonical import NUM_JOINTS, PARENTS
 from diffopt_core.body.canonical import BODY_MODEL_NAME, BODY_NAME_PATTERN
 from diffopt_core.errors import ConfigError, FormatError
+from diffopt_core.jobspec import ZIP_MAGIC
 
 FACE_VERTICES: dict[int, tuple[int, int, int, int, int]] = {
     6890: (332, 2800, 6260, 583, 4071),  # SMPL / SMPL+H: nose, eyes, ears (smplx's vertex_ids)
@@ -112,7 +113,7 @@ def read_smpl_model(path: str | Path) -> dict[str, Any]:
     except OSError as exc:
         raise FormatError(f"cannot read the model file: {exc.strerror}", path=str(p)) from None
     try:
-        if raw[:4] == b"PK\x03\x04":
+        if raw.startswith(ZIP_MAGIC):  # an .npz is a ZIP archive
             with np.load(io.BytesIO(raw), allow_pickle=False) as data:  # object members (joint2num...) unread
                 model = {k: data[k] for k in REQUIRED if k in data.files}
         else:
