@@ -150,7 +150,7 @@ def _npz(arrays: dict[str, np.ndarray]) -> bytes:
 def test_smplx_npz_with_object_members_and_expression_directions(smpl_like: dict, tmp_path: Path) -> None:
     """smplx's .npz files also hold object arrays (joint2num, part2num) that must not be unpickled, and SMPL-X's
     shapedirs end with expression directions, which are not body shape."""
-    from diffopt_core.body.smpl import _shape_columns, smpl_asset
+    from diffopt_core.body.smpl import shape_columns, smpl_asset
 
     arrays = {k: a for k, a in smpl_like.items() if k != "face_ids"}
     arrays["joint2num"] = np.array({"pelvis": 0}, dtype=object)
@@ -159,7 +159,7 @@ def test_smplx_npz_with_object_members_and_expression_directions(smpl_like: dict
     (tmp_path / "SMPLX_like.npz").write_bytes(buf.getvalue())
     model = read_smpl_model(tmp_path / "SMPLX_like.npz")
     assert "joint2num" not in model and len(model["sha1"]) == 40
-    assert (_shape_columns(10475, 400), _shape_columns(10475, 20), _shape_columns(6890, 300)) == (300, 10, 300)
+    assert (shape_columns(10475, 400), shape_columns(10475, 20), shape_columns(6890, 300)) == (300, 10, 300)
     with pytest.raises(ConfigError, match="components must be at least 1"):
         smpl_asset(model, "x", components=0, face_vertices=tuple(smpl_like["face_ids"]))
 
@@ -197,10 +197,11 @@ def test_imported_asset_follows_the_model_definition(smpl_like: dict, installed:
     np.testing.assert_allclose(body.skin_weights.sum(1), 1.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_fit_and_glb_on_the_imported_body(installed: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from test_export_glb import khronos_validate
 
-    from diffopt_core.io.glb import export_glb
+    from diffopt_core.io.glb import body_mesh_for, export_glb
     from diffopt_core.io.motion import load_motion
 
     (tmp_path / "in.npz").write_bytes(bundle_bytes(frames=20))
@@ -209,18 +210,17 @@ def test_fit_and_glb_on_the_imported_body(installed: Path, tmp_path: Path, monke
                  "--iters", "3", "2", "2", "--no-prior", "--quiet"]) == 0
     motion = load_motion(tmp_path / "fit" / "motion.npz")
     report = json.loads((tmp_path / "fit" / "report.json").read_text())
-    assert motion.body_model == "smpl-test" and report["body"]["rest_pose"] == SMPL_T_POSE
-    np.testing.assert_allclose(motion.rest_joints, body_for("smpl-test").rest_joints().numpy(), atol=1e-6)
-    export_glb(motion, tmp_path / "smpl.glb")  # finds the body by the name the motion records
+    assert motion.body_model == "smpl-test" and report["fit"]["body"]["rest_pose"] == SMPL_T_POSE
+    smpl = body_for(motion.body_model, installed)  # found by the name the motion records
+    np.testing.assert_allclose(motion.rest_joints, smpl.rest_joints().numpy(), atol=1e-6)
+    export_glb(motion, tmp_path / "smpl.glb", body_mesh_for(motion, smpl))
     issues = khronos_validate(tmp_path / "smpl.glb")["issues"]
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
 
-    monkeypatch.setenv("DIFFOPT_BODY_DIR", str(tmp_path / "elsewhere"))
     with pytest.raises(ConfigError, match="body model 'smpl-test' is not installed.*import-smpl"):
-        export_glb(motion, tmp_path / "again.glb")
+        export_glb(motion, tmp_path / "again.glb")  # the default body folder does not have it
     assert not (tmp_path / "again.glb").exists()
     with pytest.raises(FormatError, match="fitted with body 'smpl-test', not 'anny-canonical-22'"):
-        from diffopt_core.io.glb import body_mesh_for
         body_mesh_for(motion, load_body())
 
 
@@ -249,7 +249,7 @@ def test_smpl_rotations_pose_the_a_pose_body_like_a_t_posed_skeleton() -> None:
 
 
 def test_smpl_axis_angle_bundles_are_tagged_and_converted(tmp_path: Path) -> None:
-    from diffopt_core.fit.init import prepare_start
+    from diffopt_core.fit.start import prepare_start
 
     T = 6
     rot = load_bundle_bytes(tmp_path, bundle_bytes(frames=T)).init_local_rotmats
@@ -274,11 +274,10 @@ def load_bundle_bytes(tmp_path: Path, data: bytes):  # noqa: ANN201
     return load_bundle(path)
 
 
-def test_body_names_resolve_only_to_installed_assets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("DIFFOPT_BODY_DIR", str(tmp_path))
-    assert body_for(None).name == body_for(BODY_MODEL_NAME).name == BODY_MODEL_NAME
+def test_body_names_resolve_only_to_installed_assets(tmp_path: Path) -> None:
+    assert body_for(None).name == body_for(BODY_MODEL_NAME, tmp_path).name == BODY_MODEL_NAME
     with pytest.raises(ConfigError, match=f"is not installed: looked for {tmp_path}/smpl-x.npz"):
-        body_for("smpl-x")
+        body_for("smpl-x", tmp_path)
     with pytest.raises(ConfigError, match="does not exist"):
         body_for(str(tmp_path / "missing.npz"))
 

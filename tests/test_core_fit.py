@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA as SHARED
 from diffopt_core.errors import CancelledError
 from diffopt_core.eval.clips import load_mocap_clip
 from diffopt_core.eval.metrics import mpjpe
@@ -23,7 +24,6 @@ from diffopt_core.fit import fit, fit_preset, initial_motion
 from diffopt_core.io.bundle import save_bundle
 from diffopt_core.io.motion import load_motion
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 WALK = SHARED / "mocap" / "cmu" / "asfamc" / "02" / "02_01.amc.gz"
 ITERS = {"warmup": 60, "guidance": 40, "finetune": 60}
 
@@ -57,6 +57,7 @@ def noisy_scene(clip):
     return make_scenario(clip, cfg, seed=1, start=0, num_frames=60)
 
 
+@pytest.mark.slow
 def test_clean_bundle_fit_recovers_the_motion(clean_scene):
     gt = clean_scene.truth.joints_world
     init = initial_motion(clean_scene.bundle).joints_world
@@ -74,18 +75,19 @@ def _root_error(joints: np.ndarray, gt: np.ndarray) -> float:
     return float(np.nanmean(glamr_errors(joints[:, :1], gt[:, :1], joints, gt, None, None, None, 250)))
 
 
+@pytest.mark.slow
 def test_noisy_bundle_fit_improves_reprojection_and_global_error(noisy_scene):
     """Against the input as given (per-frame poses placed by the perspective solve, SLAM camera at its own
     scale), the fit cuts the reprojection error and the global root error; against its own start (scale already
     recovered from the feet) it must not drift away."""
     from unittest import mock
 
-    from diffopt_core.fit import init as fit_init
+    from diffopt_core.fit import start as fit_start
 
     b = noisy_scene.bundle
     gt = noisy_scene.truth.joints_world
     m0 = initial_motion(b)
-    with mock.patch.object(fit_init, "stance_foot_scale", lambda *_: 1.0):
+    with mock.patch.object(fit_start, "stance_foot_scale", lambda *_: 1.0):
         raw = initial_motion(b)
     result = fit(b, quick())
     m = result.motion
@@ -100,6 +102,7 @@ def _reprojection(m, bundle) -> float:
     return reprojection_error_px(m, bundle)
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
     it = {"warmup": 5, "guidance": 3, "finetune": 3}
     a = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
@@ -110,6 +113,7 @@ def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
     assert np.abs(a.joints_world - c.joints_world).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_progress_reports_every_stage_and_cancel_stops(noisy_scene):
     seen = []
     fit(noisy_scene.bundle, quick(iters={"warmup": 12, "guidance": 12, "finetune": 12}), on_progress=seen.append)
@@ -138,6 +142,25 @@ def test_every_ablation_runs(noisy_scene, ablation):
     assert result.report["stages"]
 
 
+def test_the_fit_leaves_the_callers_threads_and_random_generator_alone(noisy_scene):
+    import torch
+
+    before_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(123)
+        state = torch.get_rng_state()
+        iters = {"warmup": 3, "guidance": 3, "finetune": 3}
+        a = fit(noisy_scene.bundle, quick(iters=iters)).motion
+        assert torch.get_num_threads() == 1 and torch.equal(torch.get_rng_state(), state)
+        torch.manual_seed(456)  # another caller state: the fit's own draws still follow its seed
+        b = fit(noisy_scene.bundle, quick(iters=iters)).motion
+        np.testing.assert_array_equal(a.joints_world, b.joints_world)
+    finally:
+        torch.set_num_threads(before_threads)
+
+
+@pytest.mark.slow
 def test_output_world_is_gravity_aligned_with_origin_on_the_floor(noisy_scene):
     m = fit(noisy_scene.bundle, quick()).motion
     from diffopt_core.body.canonical import JOINT_INDEX as J
@@ -150,6 +173,7 @@ def test_output_world_is_gravity_aligned_with_origin_on_the_floor(noisy_scene):
     assert 0.7 < pelvis_height < 1.2
 
 
+@pytest.mark.slow
 def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
     bundle_path = tmp_path / "walk.npz"
     save_bundle(noisy_scene.bundle, bundle_path)
@@ -163,9 +187,10 @@ def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
     m = load_motion(out / "motion.npz")
     assert m.num_frames == 60 and m.local_rotmats.shape == (60, 22, 3, 3)
     report = json.loads((out / "report.json").read_text())
-    assert [s["stage"] for s in report["stages"]] == ["warmup", "guidance", "finetune"]
+    assert [s["stage"] for s in report["fit"]["stages"]] == ["warmup", "guidance", "finetune"]
 
 
+@pytest.mark.slow
 def test_cli_rejects_a_bad_bundle_with_one_line(tmp_path):
     bad = tmp_path / "bad.npz"
     np.savez(bad, fps=np.float64(-1))
@@ -194,7 +219,7 @@ def test_slam_scale_is_recovered_under_regressor_noise(seed):
     of a real 100-frame walk (Bandai set 1, not a benchmark clip) to within 12 %; the earlier absolute-speed
     estimator came out 19-22 % short here, and a scale that far off doubles the init's G-MPJPE."""
     from diffopt_core.body.model import load_body
-    from diffopt_core.fit.init import prepare_start
+    from diffopt_core.fit.start import prepare_start
 
     walk = load_mocap_clip(SHARED / "mocap" / "bandai" / "dataset-1" / "dataset-1_walk_active_001.bvh.gz")
     scene = make_scenario(walk, scenario_preset("emdb-like"), seed=seed, num_frames=100)

@@ -93,6 +93,7 @@ async def concurrent_polls(url: str, headers: dict, job_id: str, n: int) -> list
     return [r.status_code for r in rs]
 
 
+@pytest.mark.slow
 def test_keys_cli_then_serve_survives_a_restart_with_a_queued_job(tmp_path: Path) -> None:
     data = tmp_path / "diffopt-data"
     env = env_for(data)
@@ -157,9 +158,23 @@ def test_keys_list_and_revoke(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
         assert main(["keys", "revoke", "7"]) == 2 and "no API key with id 7" in capsys.readouterr().err
         assert main(["keys", "create", "--name", " "]) == 2
         from app.auth import lookup_key
-        from app.db.session import session_scope
+        from service.db.session import session_scope
 
         with session_scope(get_settings().resolved_database_url) as s:
             assert lookup_key(s, key) is None  # revoked
     finally:
         get_settings.cache_clear()
+
+
+def test_the_data_dir_flag_leaves_the_environment_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    from app.cli import cli_settings, worker_env
+    from diffopt_core.cli import main
+
+    for name in ("DATABASE_URL", "BROKER_URL", "DIFFOPT_DATA_DIR"):
+        monkeypatch.delenv(name, raising=False)
+    before = dict(os.environ)
+    assert main(["keys", "--data-dir", str(tmp_path), "create", "--name", "lab-b"]) == 0
+    assert (tmp_path / "diffopt.sqlite3").is_file() and dict(os.environ) == before
+    assert worker_env(cli_settings(str(tmp_path)))["DIFFOPT_DATA_DIR"] == str(tmp_path.resolve())
+

@@ -1,7 +1,8 @@
-"""diffopt_core.pipeline without the fit: input-kind detection, trimming, option checks, atomic artifact writes."""
+"""diffopt_core.pipeline: input-kind detection, trimming, option checks, atomic artifact writes, the one report.json."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +11,8 @@ import pytest
 from conftest import bundle_bytes
 from diffopt_core.errors import ConfigError
 from diffopt_core.io.bundle import load_bundle
-from diffopt_core.pipeline import (PipelineOptions, _atomic, _check_options, detect_input_kind, run_pipeline,
-                                   trim_bundle)
+from diffopt_core.jobspec import PipelineOptions, detect_input_kind
+from diffopt_core.pipeline import run_pipeline, trim_bundle, write_artifact
 
 
 def test_kind_is_told_by_content_not_name(tmp_path: Path, shared_data: Path) -> None:
@@ -34,15 +35,17 @@ def test_trim_keeps_frames_in_the_window_and_every_per_frame_array(tmp_path: Pat
 
 def test_options_are_checked() -> None:
     with pytest.raises(ConfigError, match="unknown export"):
-        _check_options(PipelineOptions(exports=("npz", "fbx")))
-    _check_options(PipelineOptions())
+        PipelineOptions(exports=("npz", "fbx")).validate()
+    with pytest.raises(ConfigError, match="outside"):
+        PipelineOptions(fps=241.0).validate()
+    PipelineOptions().validate()
 
 
-def test_an_uninstalled_body_fails_before_any_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("DIFFOPT_BODY_DIR", str(tmp_path / "bodies"))
+def test_an_uninstalled_body_fails_before_any_work(tmp_path: Path) -> None:
     (tmp_path / "in.npz").write_bytes(bundle_bytes())
-    with pytest.raises(ConfigError, match=r"body model 'smpl' is not installed: looked for .*smpl\.npz"):
-        run_pipeline(tmp_path / "in.npz", tmp_path / "out", PipelineOptions(body_model="smpl"))
+    with pytest.raises(ConfigError, match=r"body model 'smpl' is not installed: looked for .*bodies/smpl\.npz"):
+        run_pipeline(tmp_path / "in.npz", tmp_path / "out", PipelineOptions(body_model="smpl"),
+                     body_dir=tmp_path / "bodies")
     assert not (tmp_path / "out").exists()
 
 
@@ -52,8 +55,28 @@ def test_artifacts_appear_only_when_complete(tmp_path: Path) -> None:
         raise OSError("disk full")
 
     with pytest.raises(OSError):
-        _atomic(tmp_path, "motion.glb", failing)
+        write_artifact(tmp_path, "motion.glb", failing)
     assert list(tmp_path.iterdir()) == []
-    art = _atomic(tmp_path, "report.json", lambda p: p.write_text("{}"))
+    art = write_artifact(tmp_path, "report.json", lambda p: p.write_text("{}"))
     assert art.media_type == "application/json" and art.path.read_text() == "{}"
     assert [p.name for p in tmp_path.iterdir()] == ["report.json"]
+
+
+def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> None:
+    from diffopt_core.cli import main
+
+    (tmp_path / "in.npz").write_bytes(bundle_bytes())
+    iters = {"warmup": 2, "guidance": 1, "finetune": 1}
+    run_pipeline(tmp_path / "in.npz", tmp_path / "run",
+                 PipelineOptions(preset="fast", exports=("report", "bvh"), fit_overrides={"iters": iters}))
+    assert main(["fit", str(tmp_path / "in.npz"), "--out", str(tmp_path / "fit"), "--preset", "fast",
+                 "--iters", "2", "1", "1", "--quiet"]) == 0
+    run, fit = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("run", "fit"))
+    assert set(run) == set(fit) == {"input_kind", "config", "fit"} and run["input_kind"] == fit["input_kind"]
+    assert set(run["config"]) == set(fit["config"]) == {"options", "track", "fit", "sds", "glb", "bvh"}
+    assert run["config"]["track"] is None and run["input_kind"] == "bundle"  # a bundle: nothing was tracked
+    assert run["config"]["fit"] == fit["config"]["fit"] and run["config"]["fit"]["iters"] == iters
+    assert run["config"]["sds"] == fit["config"]["sds"] and run["config"]["sds"]["t_max"] > 0
+    assert run["config"]["bvh"]["sidecar"] is False and fit["config"]["bvh"] is None  # only what was written
+    assert set(run["fit"]) == set(fit["fit"]) and run["fit"]["stages"]
+

@@ -7,6 +7,7 @@ the core's machine-readable code (BundleError -> invalid_bundle, VideoError -> i
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import shutil
 import tempfile
@@ -16,15 +17,15 @@ from pathlib import Path
 from celery.exceptions import SoftTimeLimitExceeded
 from sqlalchemy.exc import OperationalError
 
-from app.celery_config import TASK_NAME
-from app.db.session import get_sessionmaker
-from app.settings import Settings, get_settings
-from app.storage import make_upload_store
 from diffopt_core.errors import CancelledError, DiffoptError
-from diffopt_core.pipeline import PipelineOptions
+from diffopt_core.jobspec import PipelineOptions
+from service.db.session import get_sessionmaker
+from service.queue import TASK_NAME
+from service.storage import make_upload_store
 from worker import jobstate
-from worker.celery_app import app
-from worker.runtime import load_callable, set_torch_threads
+from worker.celery_app import celery
+from worker.runtime import load_callable
+from worker.settings import WorkerSettings, get_settings
 
 log = logging.getLogger("diffopt.worker")
 
@@ -32,7 +33,7 @@ log = logging.getLogger("diffopt.worker")
 class Heartbeat(threading.Thread):
     """Writes the latest progress and the heartbeat every interval; reads the cancel flag back."""
 
-    def __init__(self, settings: Settings, job_id: str) -> None:
+    def __init__(self, settings: WorkerSettings, job_id: str) -> None:
         super().__init__(name=f"heartbeat-{job_id[:8]}", daemon=True)
         self.settings, self.job_id = settings, job_id
         self.stage: str | None = "starting"
@@ -68,15 +69,14 @@ class Heartbeat(threading.Thread):
         self._halt.set()
 
 
-def _options(raw: dict, settings: Settings) -> PipelineOptions:
-    return PipelineOptions(preset=raw.get("preset", "default"), body_model=raw.get("body_model", "anny-canonical-22"),
-                           fps=raw.get("fps"), trim_start_s=raw.get("trim_start_s"), trim_end_s=raw.get("trim_end_s"),
-                           exports=tuple(raw.get("exports") or ("npz",)), threads=settings.torch_threads,
-                           foot_lock=raw.get("foot_lock", "auto"),
-                           fit_overrides=settings.fit_overrides_for(raw.get("preset", "default")))
+def job_options(raw: dict, settings: WorkerSettings) -> PipelineOptions:
+    """The pipeline options of a stored job: the job spec's own mapping, plus the operator's fit overrides for
+    the job's preset."""
+    options = PipelineOptions.from_dict(raw)
+    return dataclasses.replace(options, fit_overrides=settings.fit_overrides_for(options.preset))
 
 
-@app.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
+@celery.task(name=TASK_NAME, bind=True, autoretry_for=(OperationalError,), retry_backoff=True, max_retries=5)
 def run_job(self, job_id: str) -> str:  # noqa: ANN001
     settings = get_settings()
     session = get_sessionmaker(settings.resolved_database_url)()
@@ -93,8 +93,10 @@ def run_job(self, job_id: str) -> str:  # noqa: ANN001
     return outcome
 
 
-def execute(settings: Settings, claim: jobstate.Claim) -> str:
-    set_torch_threads(settings.torch_threads)
+def execute(settings: WorkerSettings, claim: jobstate.Claim) -> str:
+    from diffopt_core.runtime import set_threads  # torch: loaded only where a job runs
+
+    set_threads(settings.torch_threads, inter_op=1)
     store = make_upload_store(settings)
     beat = Heartbeat(settings, claim.job_id)
     beat.start()
@@ -103,8 +105,9 @@ def execute(settings: Settings, claim: jobstate.Claim) -> str:
     try:
         pipeline = load_callable(settings.pipeline)
         with store.materialize(claim.input_key) as input_path:
-            artifacts = pipeline(input_path, out_dir, _options(claim.options, settings),
-                                 on_progress=beat.update, should_cancel=beat.cancel.is_set)
+            artifacts = pipeline(input_path, out_dir, job_options(claim.options, settings),
+                                 on_progress=beat.update, should_cancel=beat.cancel.is_set,
+                                 body_dir=settings.body_dir)
         status, code, message = "succeeded", None, None
     except CancelledError as exc:
         status, code, message = "canceled", "canceled", str(exc) or "canceled by the owner"
@@ -131,7 +134,7 @@ def execute(settings: Settings, claim: jobstate.Claim) -> str:
         shutil.rmtree(out_dir, ignore_errors=True)
 
 
-def _record(settings: Settings, job_id: str, status: str, code: str | None, message: str | None,
+def _record(settings: WorkerSettings, job_id: str, status: str, code: str | None, message: str | None,
             artifacts: list) -> bool:
     """Store the outcome; if the artifacts cannot be stored, the job fails with that reason instead."""
     session = get_sessionmaker(settings.resolved_database_url)()

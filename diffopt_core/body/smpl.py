@@ -32,6 +32,7 @@ import numpy as np
 from diffopt_core.body.canonical import NUM_JOINTS, PARENTS
 from diffopt_core.body.canonical import BODY_MODEL_NAME, BODY_NAME_PATTERN
 from diffopt_core.errors import ConfigError, FormatError
+from diffopt_core.jobspec import ZIP_MAGIC
 
 FACE_VERTICES: dict[int, tuple[int, int, int, int, int]] = {
     6890: (332, 2800, 6260, 583, 4071),  # SMPL / SMPL+H: nose, eyes, ears (smplx's vertex_ids)
@@ -112,7 +113,7 @@ def read_smpl_model(path: str | Path) -> dict[str, Any]:
     except OSError as exc:
         raise FormatError(f"cannot read the model file: {exc.strerror}", path=str(p)) from None
     try:
-        if raw[:4] == b"PK\x03\x04":
+        if raw.startswith(ZIP_MAGIC):  # an .npz is a ZIP archive
             with np.load(io.BytesIO(raw), allow_pickle=False) as data:  # object members (joint2num...) unread
                 model = {k: data[k] for k in REQUIRED if k in data.files}
         else:
@@ -154,7 +155,7 @@ def _ordered_face_ids(template: np.ndarray, ids: tuple[int, ...]) -> tuple[int, 
     return (nose, *eyes, *ears)
 
 
-def _shape_columns(num_vertices: int, columns: int) -> int:
+def shape_columns(num_vertices: int, columns: int) -> int:
     """How many of `shapedirs`' columns are body shape: SMPL-X appends expression directions (smplx's rule)."""
     if num_vertices == 10475:
         return 300 if columns >= 400 else 10
@@ -171,7 +172,7 @@ def smpl_asset(model: dict[str, np.ndarray], name: str, components: int = 10,
         raise FormatError(f"shapedirs has shape {dirs.shape}, expected ({V}, 3, S)")
     if components < 1:
         raise ConfigError(f"components must be at least 1, got {components}")
-    S = min(components, _shape_columns(V, dirs.shape[2]))
+    S = min(components, shape_columns(V, dirs.shape[2]))
     dirs = np.moveaxis(dirs[:, :, :S], 2, 0)  # (S, V, 3)
     J_reg = np.asarray(model["J_regressor"], dtype=np.float64)
     parents = np.asarray(model["kintree_table"])[0].astype(np.int64)

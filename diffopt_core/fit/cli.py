@@ -1,4 +1,5 @@
-"""`diffopt fit BUNDLE --out DIR`: run the three-stage fit on a track bundle; writes motion.npz and report.json."""
+"""`diffopt fit BUNDLE --out DIR`: run the three-stage fit on a track bundle; writes motion.npz and report.json
+(the same report as `diffopt run`: `pipeline.write_report`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import tomllib
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
+from diffopt_core.jobspec import DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS, PipelineOptions
 
 
 def _load_config_file(path: Path) -> dict:
@@ -22,9 +24,8 @@ def _load_config_file(path: Path) -> dict:
         raise ConfigError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}") from None
 
 
-def build_config(args: argparse.Namespace):
-    from diffopt_core.fit import config_from_dict
-
+def config_data(args: argparse.Namespace) -> dict:
+    """The fit's settings from the command line: the --config file's, then the flags', with the preset named."""
     data = _load_config_file(args.config) if args.config else {}
     data.setdefault("preset", args.preset)
     if args.iters is not None:
@@ -35,23 +36,31 @@ def build_config(args: argparse.Namespace):
         data["use_prior"] = False
     if args.foot_lock is not None:
         data["foot_lock"] = args.foot_lock
-    return config_from_dict(data)
+    return data
 
 
 def run_fit(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from diffopt_core.body.model import body_for
-    from diffopt_core.fit import fit
-    from diffopt_core.io.atomic import write_bytes_atomic
+    from diffopt_core.cli import body_dir_from_env
+    from diffopt_core.fit import config_from_dict, fit
     from diffopt_core.io.bundle import load_bundle
     from diffopt_core.io.motion import save_motion
-    from diffopt_core.prior import load_default_prior
+    from diffopt_core.pipeline import RunConfig, write_report
+    from diffopt_core.prior import SDSConfig, load_default_prior
+    from diffopt_core.runtime import set_threads
 
+    set_threads(args.threads)
     bundle = load_bundle(args.bundle)
-    body = body_for(args.body)
-    cfg = build_config(args)
-    prior = load_default_prior() if cfg.use_prior else None
+    body = body_for(args.body, body_dir_from_env())
+    data = config_data(args)
+    cfg = config_from_dict(data)
+    prior = load_default_prior(SDSConfig()) if cfg.use_prior else None
+    overrides = {k: v for k, v in data.items() if k not in ("preset", "foot_lock")}
+    options = PipelineOptions(preset=data["preset"], body_model=body.name, exports=("npz", "report"),
+                              foot_lock=cfg.foot_lock, fit_overrides=overrides)
+    run = RunConfig(options=options, fit=cfg, sds=None if prior is None else prior.config)
     args.out.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=1000, unit="", bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
                file=sys.stderr, disable=args.quiet)
@@ -64,7 +73,7 @@ def run_fit(args: argparse.Namespace) -> int:
     result = fit(bundle, cfg, prior, on_progress=on_progress, body=body)
     bar.close()
     save_motion(result.motion, args.out / "motion.npz")
-    write_bytes_atomic(args.out / "report.json", json.dumps(result.report, indent=2).encode())
+    write_report(args.out, run, result.report)
     r = result.report
     print(f"fitted {r['frames']} frames at {r['fps']:g} fps in {r['seconds_total']:.1f} s; "
           f"prior {'ON (' + str(r['prior']['name']) + ')' if r['prior']['used'] else 'OFF'}; "
@@ -80,13 +89,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("bundle", type=Path, help="track bundle .npz (docs/bundle.md)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--config", type=Path, help="JSON or TOML file of FitConfig fields, e.g. {\"preset\": \"fast\"}")
-    p.add_argument("--preset", default="default", choices=("fast", "default", "best"))
+    p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS)
     p.add_argument("--iters", type=int, nargs=3, metavar=("WARMUP", "GUIDANCE", "FINETUNE"))
     p.add_argument("--seed", type=int)
     p.add_argument("--no-prior", action="store_true", help="switch the diffusion prior's SDS term off")
-    p.add_argument("--foot-lock", default=None, choices=("off", "auto", "strict"),
+    p.add_argument("--foot-lock", default=None, choices=FOOT_LOCK_MODES,
                    help="foot contacts from the body odometer in stages 2-3 (default auto)")
     p.add_argument("--body", default=None, metavar="NAME|PATH",
                    help="body model: an installed name (`diffopt body list`) or an asset .npz; default the shipped one")
+    p.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the fit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_fit)

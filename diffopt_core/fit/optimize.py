@@ -20,18 +20,19 @@ from torch import Tensor
 from diffopt_core import __version__
 from diffopt_core.body.canonical import FOOT_JOINTS
 from diffopt_core.body.model import CanonicalBody, load_body
-from diffopt_core.camera.pinhole import project_points
 from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
 from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
-from diffopt_core.fit.init import FitStart, floor_height, prepare_start
 from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
                                      root_acceleration, warmup_terms)
+from diffopt_core.fit.start import FitStart, floor_origin, prepare_start
+from diffopt_core.geometry.arrays import project_points
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
 from diffopt_core.io.bundle import TrackBundle
 from diffopt_core.io.motion import MotionData
 from diffopt_core.prior.interface import MotionPrior
+from diffopt_core.runtime import seeded
 
 CURVE_EVERY = 10
 
@@ -205,14 +206,19 @@ def fit(bundle: TrackBundle, config: FitConfig | None = None, prior: MotionPrior
     """Recover the global motion of `bundle` on `body` (default: the shipped canonical body).
 
     `odometer` (default: the shipped one) gives the body path and the foot contacts when `config.start` is "body".
-    Same config (seed) and inputs give the same result.
+    Same config (seed) and inputs give the same result. Runs on the caller's torch threads (`runtime.set_threads`)
+    and leaves the caller's random generator as it was.
     """
+    cfg = config or fit_preset()
+    with seeded(cfg.seed):
+        return _fit(bundle, cfg, prior, on_progress, should_cancel, body or load_body(), odometer)
+
+
+def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
+         on_progress: Callable[[Progress], None] | None, should_cancel: Callable[[], bool] | None,
+         body: CanonicalBody, odometer) -> FitResult:  # noqa: ANN001 (BodyOdometer | None)
     from diffopt_core.odometer import load_default_odometer
 
-    cfg = config or fit_preset()
-    body = body or load_body()
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
     t_start = time.perf_counter()
     if cfg.start == "body" and odometer is None:
         odometer = load_default_odometer()
@@ -301,9 +307,8 @@ def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
 
 
 def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
-    """Origin at the first frame's pelvis on the floor (`fit.init.floor_height`, from the `contacts` when given)."""
-    floor = floor_height(m.joints_world, m.rest_joints, contacts)
-    d = np.array([m.root_trans[0, 0], floor, m.root_trans[0, 2]])
+    """Origin at the first frame's pelvis on the floor (`fit.start.floor_origin`, from the `contacts` when given)."""
+    d = floor_origin(m.root_trans, m.joints_world, m.rest_joints, contacts)
     m.root_trans = m.root_trans - d
     m.joints_world = m.joints_world - d
     m.cam_t = m.cam_t + np.einsum("tab,b->ta", m.cam_R, d)

@@ -1,8 +1,7 @@
-"""`diffopt track VIDEO --out bundle.npz` and `diffopt run VIDEO --out DIR` (track + fit + export).
+"""`diffopt track VIDEO --out bundle.npz`: the video front-end alone (`diffopt run` is `diffopt_core.pipeline_cli`).
 
 `track` writes the bundle, a contact sheet `<out stem>.preview.png` with the keypoints drawn, and prints a JSON
 summary (share of frames with a person, mean keypoint confidence, camera static or moving, timings).
-`run` calls `diffopt_core.pipeline.run_pipeline`, the same function the service's worker runs.
 """
 
 from __future__ import annotations
@@ -13,11 +12,11 @@ import json
 import sys
 from pathlib import Path
 
-from diffopt_core.body.canonical import BODY_MODEL_NAME
 from diffopt_core.errors import ConfigError
 
 
-def _add_video_options(p: argparse.ArgumentParser) -> None:
+def add_video_options(p: argparse.ArgumentParser) -> None:
+    """--start, --end and --fps: the part of a video to use and its output frame rate (`track` and `run`)."""
     p.add_argument("--start", type=float, default=None, metavar="S", help="first second to use")
     p.add_argument("--end", type=float, default=None, metavar="S", help="last second to use (exclusive)")
     p.add_argument("--fps", type=float, default=None, help="output frame rate (default: the file's)")
@@ -30,7 +29,7 @@ def register_track(subparsers: argparse._SubParsersAction) -> None:
                                           "writes the bundle, a contact sheet <out>.preview.png, and a summary.")
     t.add_argument("video", type=Path)
     t.add_argument("--out", type=Path, required=True, help="bundle path (.npz)")
-    _add_video_options(t)
+    add_video_options(t)
     t.add_argument("--fov", type=float, default=None, metavar="DEG",
                    help="field of view across the longer image side, degrees (default 60)")
     t.add_argument("--intrinsics", type=float, nargs=4, default=None, metavar=("FX", "FY", "CX", "CY"),
@@ -42,28 +41,11 @@ def register_track(subparsers: argparse._SubParsersAction) -> None:
     t.set_defaults(func=_track)
 
 
-def register_run(subparsers: argparse._SubParsersAction) -> None:
-    """Add the `run` subcommand."""
-    r = subparsers.add_parser("run", help="video or bundle -> motion.npz, GLB, BVH, report (track + fit + export)",
-                              description="Track (for a video), fit and export: the pipeline the service's worker runs.")
-    r.add_argument("input", type=Path, help="a video or a track bundle (.npz)")
-    r.add_argument("--out", type=Path, required=True, help="output directory")
-    _add_video_options(r)
-    r.add_argument("--preset", default="default", choices=("fast", "default", "best"), help="fit preset")
-    r.add_argument("--threads", type=int, default=2, help="torch threads for the fit")
-    r.add_argument("--exports", default=None, help="comma-separated subset of npz,glb,bvh,report,previews")
-    r.add_argument("--foot-lock", default="auto", choices=("off", "auto", "strict"),
-                   help="foot contacts from the body odometer in the fit (default auto)")
-    r.add_argument("--body", default=BODY_MODEL_NAME, metavar="NAME",
-                   help="body model: the shipped one or a name installed by `diffopt body import-smpl`")
-    r.set_defaults(func=_run)
-
-
 def _track(args: argparse.Namespace) -> int:
     from diffopt_core.io.bundle import save_bundle  # noqa: PLC0415
     from diffopt_core.video.decode import DecodeConfig  # noqa: PLC0415
     from diffopt_core.video.gravity import GravityConfig  # noqa: PLC0415
-    from diffopt_core.video.preview import write_contact_sheet  # noqa: PLC0415
+    from diffopt_core.video.contact_sheet import write_contact_sheet  # noqa: PLC0415
     from diffopt_core.video.track import TrackConfig, track_video_detailed  # noqa: PLC0415
 
     decode = DecodeConfig()
@@ -92,29 +74,4 @@ def _track(args: argparse.Namespace) -> int:
         write_contact_sheet(sheet, result.previews)
         summary["preview"] = str(sheet)
     print(json.dumps(summary, indent=2))
-    return 0
-
-
-def _run(args: argparse.Namespace) -> int:
-    from diffopt_core.pipeline import EXPORTS, PipelineOptions, PipelineProgress, run_pipeline  # noqa: PLC0415
-
-    exports = EXPORTS if args.exports is None else tuple(e.strip() for e in args.exports.split(",") if e.strip())
-    options = PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
-                              exports=exports, threads=args.threads, body_model=args.body,
-                              foot_lock=args.foot_lock)
-
-    last = {"stage": "", "fraction": -1.0}
-
-    def progress(p: PipelineProgress) -> None:
-        if p.stage != last["stage"] or p.fraction - last["fraction"] >= 0.02:
-            last.update(stage=p.stage, fraction=p.fraction)
-            print(f"[{p.fraction * 100:5.1f}%] {p.stage} {p.step}/{p.total}", file=sys.stderr, flush=True)
-
-    def warn(report: dict) -> None:
-        for w in report.get("warnings", []):
-            print(f"warning: {w}", file=sys.stderr, flush=True)
-
-    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress, on_report=warn)
-    for a in artifacts:
-        print(a.path)
     return 0
