@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -117,3 +118,22 @@ def test_training_reduces_held_out_loss_on_tiny_data(tmp_path: Path) -> None:
         assert (tmp_path / "out" / name).stat().st_size > 0
     held = load_checkpoint(tmp_path / "out" / "prior.pt").held_out
     assert held and all(is_held_out(n, 0.15) for n in held)
+
+
+def test_a_resumed_run_continues_exactly_where_it_stopped(tmp_path: Path) -> None:
+    """80 steps in one go, and 40 + 40 (the first leg stopped by `stop_after`, the second resumed from its
+    state.pt), give the same weights: model, EMA, optimiser, data order and schedule all carry over."""
+    data = _archive(tmp_path / "syn.npz")
+    cfg = dict(steps=80, batch=8, window=32, warmup=10, lr=2e-3, eval_every=20, val_fraction=0.15, val_windows=16,
+               threads=1, seed=3, denoiser=TINY)
+    train(data, tmp_path / "whole", TrainConfig(**cfg), progress=False)
+    first = train(data, tmp_path / "split", TrainConfig(stop_after=40, **cfg), progress=False)
+    assert first["steps"] == 40 and not first["final"]
+    meta = train(data, tmp_path / "split", TrainConfig(**cfg), progress=False, resume=tmp_path / "split" / "state.pt")
+    assert meta["steps"] == 80 and meta["final"] and [r["from_step"] for r in meta["runs"]] == [0, 40]
+    history = json.loads((tmp_path / "split" / "history.json").read_text())["history"]
+    assert [h["step"] for h in history] == [20, 40, 60, 80]
+    whole, split = (load_checkpoint(tmp_path / d / "prior.pt").denoiser.state_dict() for d in ("whole", "split"))
+    assert all(torch.equal(whole[k], split[k]) for k in whole)
+    with pytest.raises(ConfigError, match="already has 80 steps"):
+        train(data, tmp_path / "split", TrainConfig(**cfg), progress=False, resume=tmp_path / "split" / "state.pt")

@@ -1,5 +1,11 @@
 """Training loop of the motion prior: x0-MSE on random windows of normalised features, AdamW, EMA weights.
 
+Runs accumulate: `out/state.pt` holds the whole run state (net, EMA, optimiser, step, wall time, data order, the
+history) and is written with every checkpoint, so `train(..., resume=out/state.pt)` (`diffopt prior train
+--resume`) continues where a run stopped, on the same or another device. The learning-rate schedule runs over the
+new run's `steps` (or `minutes`, counted from the first run), so a continued run with a larger `steps` extends the
+cosine instead of restarting it.
+
 Data augmentation: every training clip also enters mirrored (left/right swapped, x -> -x). A random yaw would be
 a no-op: the features are yaw-invariant by construction (tests/test_prior_features.py checks it).
 """
@@ -36,6 +42,8 @@ class TrainConfig:
     """Upper bound on optimiser steps."""
     minutes: float | None = None
     """Wall-clock limit; training stops at whichever of steps / minutes comes first."""
+    stop_after: int | None = None
+    """Steps to run in this invocation; the schedule still spans `steps` (continue with `resume`)."""
     batch: int = 32
     """Windows per batch."""
     window: int = 64
@@ -62,6 +70,8 @@ class TrainConfig:
     """Write `out/prior.pt` at least this often."""
     threads: int = 1
     """torch intra-op threads."""
+    device: str = "cpu"
+    """torch device of the training step ("cuda" where one is available); checkpoints are always CPU tensors."""
     groups: tuple[str, ...] | None = None
     """Data groups to train on (e.g. ('cmu',)); None = all."""
     denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
@@ -105,8 +115,9 @@ def _plot(history: list[dict[str, Any]], path: Path) -> None:
 
 
 def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = "",
-          progress: bool = True) -> dict[str, Any]:
-    """Train on the archive `data`, writing prior.pt, history.json and loss_curve.png into `out`."""
+          progress: bool = True, resume: str | Path | None = None) -> dict[str, Any]:
+    """Train (or, with `resume`, continue) on the archive `data`, writing prior.pt, state.pt, history.json and
+    loss_curve.png into `out`."""
     if cfg.window > cfg.denoiser.max_frames or cfg.window < 16:
         raise ConfigError(f"window must be in [16, {cfg.denoiser.max_frames}], got {cfg.window}")
     set_threads(cfg.threads)  # a training run is its own batch job: its config owns the process
@@ -119,8 +130,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
     mean, std = feature_stats(tr_feats)
     sampler = WindowSampler(tr_feats, mean, std)
     val_sampler = WindowSampler(clip_features(held, mirror=False), mean, std)
-    val_windows = val_sampler.sample(np.random.default_rng(999), cfg.val_windows, cfg.window)
-    model = Denoiser(cfg.denoiser)
+    dev = torch.device(cfg.device)
+    val_windows = val_sampler.sample(np.random.default_rng(999), cfg.val_windows, cfg.window).to(dev)
+    model = Denoiser(cfg.denoiser).to(dev)
     ema = copy.deepcopy(model).eval()
     for p in ema.parameters():
         p.requires_grad_(False)
@@ -132,26 +144,48 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
         "params": parameter_count(model), "train_clips": len(train_clips), "held_out_clips": len(held),
         "train_frames": int(sum(len(c.joints) for c in train_clips)), "groups": sorted({c.group for c in train_clips}),
         "licences": sorted({c.licence for c in train_clips}), "val_untrained": val_untrained, "window": cfg.window,
-        "threads": cfg.threads, "seed": cfg.seed,
+        "threads": cfg.threads, "seed": cfg.seed, "runs": [],
     }
     held_names = [c.name for c in held]
     history: list[dict[str, Any]] = []
+    step, elapsed_before = 0, 0.0
+    if resume is not None:
+        state = torch.load(resume, map_location=dev, weights_only=False)  # our own run state
+        model.load_state_dict(state["model"])
+        ema.load_state_dict(state["ema"])
+        opt.load_state_dict(state["opt"])
+        rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"].cpu())
+        step, elapsed_before, history = state["step"], state["elapsed"], state["history"]
+        meta["val_untrained"], meta["runs"] = state["val_untrained"], state["runs"]
+        if step >= cfg.steps:
+            raise ConfigError(f"the run in {resume} already has {step} steps; ask for more than that (--steps)")
+    meta["runs"] = meta["runs"] + [{"from_step": step, "command": command, "device": cfg.device}]
     t0 = time.monotonic()
-    last_ckpt, running, step = t0, [], 0
-    bar = tqdm(total=cfg.steps, disable=not progress, desc="prior train", mininterval=5.0)
+    last_ckpt, running = t0, []
+    bar = tqdm(total=cfg.steps, initial=step, disable=not progress, desc="prior train", mininterval=5.0)
+
+    def wall() -> float:
+        return elapsed_before + time.monotonic() - t0
 
     def save(final: bool) -> None:
-        meta.update(steps=step, wall_s=round(time.monotonic() - t0, 1), final=final,
+        meta.update(steps=step, wall_s=round(wall(), 1), final=final,
                     val_ema=validation_loss(ema, diffusion, val_windows, VAL_T))
-        save_checkpoint(out / "prior.pt", ema, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
+        ema_cpu = copy.deepcopy(ema).cpu()
+        save_checkpoint(out / "prior.pt", ema_cpu, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
                         half=True)
+        torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
+                    "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "step": step, "elapsed": wall(), "history": history,
+                    "val_untrained": meta["val_untrained"], "runs": meta["runs"]}, out / "state.tmp")
+        (out / "state.tmp").replace(out / "state.pt")
         (out / "history.json").write_text(json.dumps({"meta": meta, "history": history}, indent=1))
         if history:
             _plot(history, out / "loss_curve.png")
 
     model.train()
-    while step < cfg.steps:
-        elapsed_min = (time.monotonic() - t0) / 60
+    stop = cfg.steps if cfg.stop_after is None else min(cfg.steps, step + cfg.stop_after)
+    while step < stop:
+        elapsed_min = wall() / 60
         if cfg.minutes is not None and elapsed_min >= cfg.minutes:
             break
         frac = step / cfg.steps if cfg.minutes is None else max(step / cfg.steps, elapsed_min / cfg.minutes)
@@ -161,8 +195,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
         if rng.random() < cfg.short_window_prob:
             length = int(rng.integers(16, cfg.window + 1))
         x0 = sampler.sample(rng, cfg.batch, length)
-        t = torch.from_numpy(rng.integers(0, diffusion.num_steps, size=cfg.batch))
-        noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32))
+        t = torch.from_numpy(rng.integers(0, diffusion.num_steps, size=cfg.batch)).to(dev)
+        noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32)).to(dev)
+        x0 = x0.to(dev)
         loss = (model(diffusion.q_sample(x0, t, noise), t) - x0).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -177,7 +212,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
         bar.update(1)
         if step % cfg.eval_every == 0:
             val = validation_loss(ema, diffusion, val_windows, VAL_T)
-            history.append({"step": step, "minutes": round((time.monotonic() - t0) / 60, 2),
+            history.append({"step": step, "minutes": round(wall() / 60, 2),
                             "train": float(np.mean(running)), "val": val, "val_mean": float(np.mean(list(val.values())))})
             bar.set_postfix(train=f"{history[-1]['train']:.3f}", val=f"{history[-1]['val_mean']:.3f}")
             running = []
@@ -185,5 +220,5 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
             save(final=False)
             last_ckpt = time.monotonic()
     bar.close()
-    save(final=True)
+    save(final=step >= cfg.steps)
     return meta
