@@ -74,3 +74,21 @@ def test_alembic_upgrade_head_downgrade_and_no_drift(engine: str, tmp_path: Path
 
 def test_models_and_migration_agree_on_tables() -> None:
     assert set(Base.metadata.tables) == TABLES
+
+
+def test_a_plain_postgresql_url_connects_and_is_migrated(pg_url: str) -> None:
+    """`DATABASE_URL=postgresql://...` (no driver named) uses SQLAlchemy's default dialect, psycopg 3: it must be
+    installed, and the service's own session code must work through it."""
+    from sqlalchemy import text
+    from sqlalchemy.engine import make_url
+
+    from service.db.session import check_migrated, get_engine
+
+    plain = make_url(pg_url).set(drivername="postgresql").render_as_string(hide_password=False)
+    assert plain.startswith("postgresql://")
+    engine = get_engine(plain)
+    assert engine.dialect.driver == "psycopg"
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT 1")).scalar() == 1
+    check_migrated(plain)
+    engine.dispose()
