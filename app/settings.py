@@ -32,6 +32,9 @@ class ApiSettings(ServiceSettings):
     """Highest accepted frame rate (at most the job spec's cap, which the decoder and the bundle check enforce)."""
     min_video_frames: int = 2
     """Fewest frames a video must have."""
+    max_bundle_frames: int = Field(18_000, gt=1, le=100_000)
+    """Most frames in an uploaded track bundle (600 s at 30 fps); the .npz's inflated-size caps derive from it,
+    so one upload's validation stays within about 100 MB (at most the core's MAX_FRAMES)."""
     max_active_jobs_per_key: int = 4
     """Queued + running jobs one API key may have; past it POST /v1/jobs answers 429."""
     retry_after_s: int = 30

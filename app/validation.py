@@ -1,66 +1,33 @@
 """Admission checks on an uploaded file, run before a job is queued.
 
 The kind is told apart by content (`diffopt_core.jobspec.kind_of_head`: a NumPy `.npz` archive is a ZIP); anything
-else must be a video that OpenCV can open. Videos are checked for frame count, fps, size and rotation against the
-`ApiSettings` limits, and MP4/MOV/AVI containers for truncation (declared box/chunk sizes larger than the file).
+else must be a video that OpenCV can open. Videos are checked for truncation (app/containers.py), then for the
+frame count, fps, size and rotation their container declares against the `ApiSettings` limits, before any frame
+is decoded. Bundles are stream-checked (app/archive.py) before NumPy loads them.
 """
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 from typing import Any
 
 import cv2
 
+from app.archive import check_npz
+from app.containers import container_of, truncation
 from app.problems import InvalidInput, UnsupportedMedia
 from app.settings import ApiSettings
 from diffopt_core.errors import BundleError, FormatError
 from diffopt_core.io.bundle import load_bundle
 
-EBML_MAGIC = b"\x1a\x45\xdf\xa3"
-
-
-def container_of(head: bytes) -> str | None:
-    if len(head) >= 8 and head[4:8] in (b"ftyp", b"moov", b"mdat", b"free", b"wide"):
-        return "mp4"
-    if head.startswith(b"RIFF") and head[8:12] == b"AVI ":
-        return "avi"
-    if head.startswith(EBML_MAGIC):
-        return "matroska"
-    return None
-
-
-def _mp4_truncation(path: Path, size: int) -> str | None:
-    """Walk the top-level ISO-BMFF boxes; a box running past the end of file means the file was cut."""
-    with path.open("rb") as fh:
-        pos = 0
-        while pos + 8 <= size:
-            fh.seek(pos)
-            box_size, box_type = struct.unpack(">I4s", fh.read(8))
-            if box_size == 1:
-                box_size = struct.unpack(">Q", fh.read(8))[0]
-            elif box_size == 0:
-                return None
-            if box_size < 8:
-                return f"invalid box size {box_size} at byte {pos}"
-            if pos + box_size > size:
-                return (f"box '{box_type.decode('latin-1')}' at byte {pos} declares {box_size} bytes but only "
-                        f"{size - pos} remain")
-            pos += box_size
-    return None
-
-
-def _riff_truncation(path: Path, size: int) -> str | None:
-    with path.open("rb") as fh:
-        declared = struct.unpack("<I", fh.read(8)[4:8])[0] + 8
-    return None if declared <= size else f"RIFF header declares {declared} bytes, the file has {size}"
-
 
 def validate_video(path: Path, head: bytes, settings: ApiSettings) -> dict[str, Any]:
-    """Open the video, read its properties and its first frame, and check them against the limits."""
-    size = path.stat().st_size
+    """Check the container's structure, then the properties it declares against the limits, and only then decode
+    the first frame: an over-limit video is rejected without decoding anything."""
     container = container_of(head)
+    cut = truncation(path, container)
+    if cut:
+        raise InvalidInput(f"the video is truncated: {cut}", reason="truncated-video")
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -69,25 +36,26 @@ def validate_video(path: Path, head: bytes, settings: ApiSettings) -> dict[str, 
                                    "corrupt (for MP4: the 'moov' index is missing)", reason="corrupt-video")
             raise UnsupportedMedia("the upload is neither a track bundle (.npz) nor a video OpenCV can open",
                                    reason="not-a-video")
-        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        fps = float(cap.get(cv2.CAP_PROP_FPS))
-        width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-        rotation = int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META))) % 360
+        info = _declared_properties(cap, container)
+        _check_video_limits(info, settings)
         ok, _ = cap.read()
         if not ok:
             raise InvalidInput("the video opened but its first frame could not be decoded", reason="corrupt-video")
     finally:
         cap.release()
-    cut = _mp4_truncation(path, size) if container == "mp4" else (
-        _riff_truncation(path, size) if container == "avi" else None)
-    if cut:
-        raise InvalidInput(f"the video is truncated: {cut}", reason="truncated-video")
+    return info
+
+
+def _declared_properties(cap: cv2.VideoCapture, container: str | None) -> dict[str, Any]:
+    """Frame count, fps, size and rotation as the container states them (nothing decoded)."""
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    fps = float(cap.get(cv2.CAP_PROP_FPS))
+    width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    rotation = int(round(cap.get(cv2.CAP_PROP_ORIENTATION_META))) % 360
     if rotation in (90, 270):
         width, height = height, width
-    info = {"frames": frames, "fps": fps, "width": width, "height": height, "rotation": rotation,
+    return {"frames": frames, "fps": fps, "width": width, "height": height, "rotation": rotation,
             "duration_s": frames / fps if fps > 0 else None, "container": container}
-    _check_video_limits(info, settings)
-    return info
 
 
 def _check_video_limits(info: dict[str, Any], s: ApiSettings) -> None:
@@ -111,8 +79,10 @@ def _check_video_limits(info: dict[str, Any], s: ApiSettings) -> None:
                            limit={"max_side": s.max_video_side, "max_pixels": s.max_video_pixels})
 
 
-def validate_bundle(path: Path) -> dict[str, Any]:
-    """The core's bundle schema check; every problem is listed in the 422 answer."""
+def validate_bundle(path: Path, settings: ApiSettings) -> dict[str, Any]:
+    """The archive's stream check (app/archive.py), then the core's bundle schema check; every problem is
+    listed in the 422 answer."""
+    check_npz(path, settings.max_bundle_frames)
     try:
         bundle = load_bundle(path)
     except BundleError as exc:
@@ -121,5 +91,8 @@ def validate_bundle(path: Path) -> dict[str, Any]:
     except FormatError as exc:
         raise InvalidInput(f"invalid track bundle: {exc}", reason="invalid-bundle", errors=[str(exc)]) from None
     frames = int(bundle.keypoints.shape[0])
+    if frames > settings.max_bundle_frames:
+        raise InvalidInput(f"the bundle has {frames} frames, the limit is {settings.max_bundle_frames}",
+                           reason="bundle-limits", limit={"max_frames": settings.max_bundle_frames})
     return {"frames": frames, "fps": float(bundle.fps), "width": int(bundle.image_size[0]),
             "height": int(bundle.image_size[1]), "duration_s": frames / float(bundle.fps)}

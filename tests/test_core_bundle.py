@@ -134,3 +134,17 @@ def test_not_an_npz(tmp_path):
     p.write_bytes(b"hello")
     with pytest.raises(BundleError, match="not a readable .npz archive"):
         load_bundle(p)
+
+
+@pytest.mark.parametrize(("key", "value", "words"), [
+    ("format_version", np.array([1, 1]), ("'format_version' has shape (2,)", "expected ()")),
+    ("format_version", np.str_("one"), ("'format_version' has dtype <U3", "an integer")),
+    ("height_m", np.str_("tall"), ("'height_m' has dtype <U4", "a number in metres")),
+    ("height_m", np.array([1.7, 1.8]), ("'height_m' has shape (2,)",)),
+    ("init_rest_pose", np.array(["a-pose", "body"]), ("'init_rest_pose' has shape (2,)",)),
+    ("init_rest_pose", np.int64(3), ("'init_rest_pose' has dtype int64", "a string")),
+])
+def test_scalar_fields_of_the_wrong_shape_or_type_are_problems_not_crashes(key, value, words):
+    msg = problems_of({**good(), key: value})
+    for w in words:
+        assert w in msg, (w, msg)

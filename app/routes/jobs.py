@@ -98,7 +98,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
         admission.check_not_empty(upload.size, upload.path is not None)
         kind = kind_of_head(upload.head)
         if kind == "bundle":
-            info = await run_in_threadpool(validate_bundle, upload.path)
+            info = await run_in_threadpool(validate_bundle, upload.path, settings)
         else:
             info = await run_in_threadpool(validate_video, upload.path, upload.head, settings)
         job_id = uuid.uuid4().hex

@@ -24,6 +24,12 @@ FOCAL_RANGE = (0.1, 20.0)  # in units of the image width
 ROTATION_TOL = 1e-3
 MAX_FRAMES = 100_000
 INIT_REST_POSES = ("a-pose", "smpl-t-pose", "body")
+PER_FRAME_ITEMS = {"keypoints": NUM_COCO * 3, "init_local_rotmats": NUM_JOINTS * 9, "smpl_pose_aa": 24 * 3,
+                   "cam_R": 9, "cam_t": 3, "cam_intrinsics": 4, "init_root_cam": 3, "bbox": 4, "cam_trust": 1}
+"""Numbers per frame in each (T, ...) array of docs/bundle.md: a bundle's size is bounded by its frame count."""
+SINGLE_KEYS = ("format_version", "fps", "image_size", "body_shape", "height_m", "init_rest_pose", "cam_static",
+               "track_id", "source")
+"""The arrays of docs/bundle.md that do not grow with T."""
 
 
 @dataclass
@@ -118,9 +124,29 @@ def _check_scalars(arrays: Mapping[str, np.ndarray], problems: list[str]) -> tup
             size = (int(s[0]), int(s[1]))
     except (TypeError, ValueError):
         problems.append("'image_size' must be two integers [width, height]")
-    if "format_version" in arrays and int(np.asarray(arrays["format_version"]).reshape(())) != FORMAT_VERSION:
-        problems.append(f"'format_version' is {int(np.asarray(arrays['format_version']))}, this reader reads {FORMAT_VERSION}")
+    if "format_version" in arrays:
+        version = _scalar("format_version", arrays, int, "an integer", problems)
+        if version is not None and version != FORMAT_VERSION:
+            problems.append(f"'format_version' is {version}, this reader reads {FORMAT_VERSION}")
     return fps, size
+
+
+def _scalar(name: str, arrays: Mapping[str, np.ndarray], kind: type, what: str,
+            problems: list[str]) -> int | float | str | None:
+    """`arrays[name]` as one `kind` value (int, float or str), or None after noting the problem."""
+    a = np.asarray(arrays[name])
+    if a.shape != ():
+        problems.append(f"'{name}' has shape {a.shape}, expected () (a single value: {what})")
+        return None
+    if kind is str:
+        if a.dtype.kind != "U":
+            problems.append(f"'{name}' has dtype {a.dtype}, expected a string")
+            return None
+        return str(a)
+    if a.dtype.kind not in ("biu" if kind is int else "biuf"):
+        problems.append(f"'{name}' has dtype {a.dtype}, expected {what}")
+        return None
+    return kind(a)
 
 
 def _init_rotations(arrays: Mapping[str, np.ndarray], problems: list[str]) -> np.ndarray | None:
@@ -211,8 +237,8 @@ def _optional_fields(arrays: Mapping[str, np.ndarray], T: int, problems: list[st
     if "smpl_pose_aa" in arrays and "init_local_rotmats" not in arrays:
         out["init_rest_pose"] = "smpl-t-pose"
     if "init_rest_pose" in arrays:
-        rest = str(np.asarray(arrays["init_rest_pose"]).reshape(()))
-        if rest not in INIT_REST_POSES:
+        rest = _scalar("init_rest_pose", arrays, str, "a string", problems)
+        if rest is not None and rest not in INIT_REST_POSES:
             problems.append(f"'init_rest_pose' is {rest!r}, expected one of {', '.join(INIT_REST_POSES)}")
         out["init_rest_pose"] = rest
     if "body_shape" in arrays:
@@ -221,8 +247,8 @@ def _optional_fields(arrays: Mapping[str, np.ndarray], T: int, problems: list[st
             problems.append(f"'body_shape' must be a finite vector of at most 64 coefficients, got shape {s.shape}")
         out["body_shape"] = s
     if "height_m" in arrays:
-        h = float(np.asarray(arrays["height_m"]).reshape(()))
-        if not 0.5 <= h <= 2.5:
+        h = _scalar("height_m", arrays, float, "a number in metres", problems)
+        if h is not None and not 0.5 <= h <= 2.5:
             problems.append(f"'height_m' is {h}, expected 0.5..2.5 m")
         out["height_m"] = h
     if "cam_trust" in arrays:

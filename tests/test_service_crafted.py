@@ -1,0 +1,166 @@
+"""Crafted inputs against the real app (issue #13): every one is a 4xx problem+json naming the field and the
+limit, and leaves no file and no row; a zip bomb is refused without inflating it (peak RSS bounded); an
+over-limit video is refused before any frame is decoded."""
+
+from __future__ import annotations
+
+import io
+import types
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import app.validation
+from conftest import bundle_bytes
+from crafted_inputs import bundle_members, deflated, npy_bytes, stored, zeros_bomb, zip_bytes
+from test_service_api import Api, api, assert_problem  # noqa: F401  (api: the fixture)
+
+
+def good_arrays() -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(bundle_bytes())) as data:
+        return {k: data[k] for k in data.files}
+
+
+def with_member(member: object) -> bytes:
+    return zip_bytes([*bundle_members(good_arrays()), member])
+
+
+def with_members_replaced(name: str, make: Callable[[bytes], object]) -> bytes:
+    members = bundle_members(good_arrays())
+    raw = next(m for m in members if m.name == name).payload
+    return zip_bytes([m if m.name != name else make(raw) for m in members])
+
+
+def corrupt_deflate(raw: bytes) -> object:
+    m = deflated("keypoints.npy", raw)
+    m.payload = m.payload[:40] + bytes(b ^ 0x5A for b in m.payload[40:80]) + m.payload[80:]
+    return m
+
+
+def mjpeg(path: Path, size: tuple[int, int], frames: int = 12) -> bytes:
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, size)
+    assert w.isOpened()
+    for i in range(frames):
+        w.write(np.full((size[1], size[0], 3), (10 * i) % 256, np.uint8))
+    w.release()
+    return path.read_bytes()
+
+
+# case -> (file bytes, or a function of (tmp_path, shared_data) making them; status; reason; words in detail)
+BUNDLE_CASES = {
+    "format_version_shape_2": (lambda: bundle_bytes(format_version=np.array([1, 1])), "invalid-bundle",
+                               ("'format_version' has shape (2,)", "expected ()")),
+    "height_m_string": (lambda: bundle_bytes(height_m=np.str_("tall")), "invalid-bundle",
+                        ("'height_m' has dtype <U4", "a number in metres")),
+    "init_rest_pose_shape_2": (lambda: bundle_bytes(init_rest_pose=np.array(["a-pose", "body"])), "invalid-bundle",
+                               ("'init_rest_pose' has shape (2,)",)),
+    "raw_member": (lambda: with_member(stored("fps", b"30")), "invalid-bundle",
+                   ("member 'fps' is not a bundle array", "<key>.npy")),
+    "raw_bytes_in_npy_member": (lambda: with_member(stored("source.npy", b"plain text, not NumPy")),
+                                "invalid-bundle", ("'source.npy' is not a .npy array",)),
+    "extra_key": (lambda: with_member(stored("weights.npy", npy_bytes(np.zeros(3)))), "invalid-bundle",
+                  ("'weights.npy' is not a bundle array", "cam_trust")),
+    "encrypted_flag": (lambda: with_members_replaced("keypoints.npy", lambda r: stored("keypoints.npy", r, flags=1)),
+                       "invalid-bundle", ("'keypoints.npy' is encrypted",)),
+    "compression_method_99": (lambda: with_members_replaced("cam_R.npy", lambda r: stored("cam_R.npy", r, method=99)),
+                              "invalid-bundle", ("'cam_R.npy' uses ZIP compression method 99", "8 (deflate)")),
+    "corrupt_deflate": (lambda: with_members_replaced("keypoints.npy", corrupt_deflate), "invalid-bundle",
+                        ("'keypoints.npy'", "corrupt")),
+    "bomb_declared_2gib": (lambda: zip_bytes([zeros_bomb("keypoints.npy", 2 << 30)]), "bundle-limits",
+                           ("'keypoints.npy' inflates to 2147483776 bytes", "18000 frames")),
+    "bomb_lying_size": (lambda: zip_bytes([zeros_bomb("keypoints.npy", 256 << 20, declared=4096)]), "invalid-bundle",
+                        ("'keypoints.npy' is corrupt", "CRC")),
+    "too_many_members": (lambda: zip_bytes([stored(f"k{i}.npy", npy_bytes(0)) for i in range(40)]), "bundle-limits",
+                         ("40 members", "at most 18")),
+    "truncated_archive": (lambda: bundle_bytes()[:3000], "invalid-bundle", ("end-of-central-directory",)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BUNDLE_CASES))
+def test_crafted_bundles_are_4xx_problems_naming_field_and_limit(api: Api, case: str) -> None:
+    make, reason, words = BUNDLE_CASES[case]
+    body = assert_problem(api.post(make(), "crafted.npz"), 422, *words)
+    assert body["reason"] == reason
+    if reason == "bundle-limits":
+        assert body["limit"] and all(isinstance(v, int) for v in body["limit"].values())
+    assert api.leftovers() == ([], 0)
+
+
+def test_crafted_archives_of_a_good_bundle_are_accepted(api: Api) -> None:
+    """The hand-built ZIP writer itself makes a bundle the API accepts (stored and deflated members)."""
+    members = bundle_members(good_arrays())
+    assert api.post(zip_bytes(members)).status_code == 202
+    assert api.post(zip_bytes([deflated(m.name, m.payload) for m in members])).status_code == 202
+
+
+def _video_case(case: str, tmp_path: Path, shared_data: Path) -> tuple[bytes, str, tuple[str, ...]]:
+    if case == "mp4_trailing_64bit_free_box":
+        mp4 = (shared_data / "videos" / "walker_follow.mp4").read_bytes()
+        return mp4 + b"\x00\x00\x00\x01free", "truncated-video", ("box 'free'", "64-bit size")
+    mkv = mjpeg(tmp_path / "v.mkv", (64, 48), frames=30)
+    return mkv[: len(mkv) // 2], "truncated-video", ("Matroska Segment declares", "remain")
+
+
+@pytest.mark.parametrize("case", ["mp4_trailing_64bit_free_box", "mkv_truncated"])
+def test_crafted_videos_are_4xx_problems(api: Api, tmp_path: Path, shared_data: Path, case: str) -> None:
+    content, reason, words = _video_case(case, tmp_path, shared_data)
+    assert assert_problem(api.post(content, "crafted.video"), 422, "truncated", *words)["reason"] == reason
+    assert api.leftovers() == ([], 0)
+
+
+def test_a_whole_mkv_is_accepted(api: Api, tmp_path: Path) -> None:
+    r = api.post(mjpeg(tmp_path / "v.mkv", (64, 48), frames=30), "v.mkv")
+    assert r.status_code == 202, r.text
+    assert r.json()["input"]["info"]["container"] == "matroska"
+
+
+def test_an_over_limit_video_is_refused_before_any_frame_is_decoded(tmp_path: Path, sqlite_url: str,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    reads: list[str] = []
+
+    class CountingCapture:
+        def __init__(self, path: str) -> None:
+            self._cap = cv2.VideoCapture(path)
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self._cap, name)
+
+        def read(self) -> tuple[bool, np.ndarray]:
+            reads.append("read")
+            return self._cap.read()
+
+    props = {k: getattr(cv2, k) for k in dir(cv2) if k.startswith("CAP_PROP")}
+    monkeypatch.setattr(app.validation, "cv2", types.SimpleNamespace(VideoCapture=CountingCapture, **props))
+    api = Api(tmp_path, sqlite_url, max_video_side=100)
+    body = assert_problem(api.post(mjpeg(tmp_path / "big.avi", (160, 96)), "big.avi"), 422, "160x96", "100 px")
+    assert body["reason"] == "video-limits" and body["limit"]["max_side"] == 100
+    assert reads == []
+    assert api.post(mjpeg(tmp_path / "small.avi", (96, 64)), "small.avi").status_code == 202
+    assert reads == ["read"]  # within the limits, the first frame is decoded (the codec is readable)
+
+
+def _proc_status_bytes(field: str) -> int:
+    """VmRSS (now) or VmHWM (the peak since the last reset) of this process, the API's, in bytes."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError(f"no {field} in /proc/self/status")
+
+
+def test_a_zip_bomb_is_refused_with_the_api_peak_rss_bounded(api: Api) -> None:
+    """A 3 MB .npz that inflates to 3 GiB (as the issue's 2 MB one did to 2.26 GB of API memory)."""
+    bomb = zip_bytes([zeros_bomb("keypoints.npy", 3 << 30), *bundle_members(good_arrays())[1:]])
+    assert len(bomb) < 8 << 20
+    for variant in (bomb, zip_bytes([zeros_bomb("keypoints.npy", 1 << 30, declared=4000)])):
+        Path("/proc/self/clear_refs").write_text("5")  # reset the peak (VmHWM) to the current RSS
+        idle = _proc_status_bytes("VmRSS")
+        r = api.post(variant, "bomb.npz")
+        growth = _proc_status_bytes("VmHWM") - idle
+        assert 400 <= r.status_code < 500 and r.headers["content-type"].startswith("application/problem+json")
+        assert "keypoints.npy" in r.json()["detail"]
+        assert growth < 150 << 20, f"peak RSS grew by {growth / 2**20:.0f} MB"
+    assert api.post(bomb, "bomb.npz").json()["limit"]["max_member_bytes"] > 0
+    assert api.leftovers() == ([], 0)
