@@ -39,6 +39,10 @@ def parse_options(fields: dict[str, list[str]]) -> JobOptions:
     if unknown:
         raise Unprocessable(f"unknown option(s): {', '.join(unknown)}; accepted: {', '.join(OPTION_NAMES)}",
                             errors=[{"loc": ["body", u], "msg": "unknown option"} for u in unknown])
+    with_nul = sorted(name for name, vals in fields.items() if any("\x00" in v for v in vals))
+    if with_nul:
+        raise Unprocessable(f"form field(s) {', '.join(with_nul)} contain a NUL character (U+0000); none may",
+                            errors=[{"loc": ["body", n], "msg": "NUL character"} for n in with_nul])
     values: dict[str, Any] = {}
     if "options" in fields:
         if len(fields["options"]) != 1:
@@ -75,8 +79,8 @@ def request_hash(file_sha256: str, fields: dict[str, list[str]]) -> str:
 
 def claim_idempotency(session: Session, owner: ApiKey, key: str, settings: ApiSettings) -> IdempotencyRecord | None:
     """Return a finished record to compare/replay, or None after inserting our in-flight record (409 if taken)."""
-    if not 1 <= len(key) <= 255:
-        raise Unprocessable("Idempotency-Key must be 1-255 characters")
+    if not 1 <= len(key) <= 255 or "\x00" in key:
+        raise Unprocessable("Idempotency-Key must be 1-255 characters, none of them NUL (U+0000)")
     now = utcnow()
     rec = session.scalar(select(IdempotencyRecord).where(IdempotencyRecord.owner_id == owner.id,
                                                          IdempotencyRecord.key == key))

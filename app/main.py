@@ -12,7 +12,9 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app import metrics
+from app.nul_guard import NulGuardMiddleware
 from app.problems import install_handlers
+from app.request_id import RequestIdMiddleware
 from app.routes import artifacts, health, jobs
 from app.settings import ApiSettings, get_settings
 from diffopt_core import __version__
@@ -39,7 +41,9 @@ def create_app(settings: ApiSettings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.store = make_upload_store(settings)
     install_handlers(app)
+    app.add_middleware(NulGuardMiddleware)  # innermost of the three: metrics count its 400s
     app.add_middleware(metrics.MetricsMiddleware)
+    app.add_middleware(RequestIdMiddleware)
     metrics.register_job_collector(settings.resolved_database_url)
     app.include_router(jobs.router)
     app.include_router(artifacts.router)

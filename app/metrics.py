@@ -3,16 +3,20 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 from collections.abc import Iterator
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from prometheus_client.core import GaugeMetricFamily
 from sqlalchemy import func, select
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from starlette.types import Message, Receive, Scope, Send
 
+from app.asgi import HttpMiddleware
 from service.db.models import JOB_STATUSES, Job
 from service.db.session import session_scope
+
+CLIENT_CLOSED_REQUEST = 499  # nginx's status for a request whose client closed the connection
 
 REGISTRY = CollectorRegistry(auto_describe=True)
 REQUESTS = Counter("diffopt_http_requests_total", "HTTP requests", ["method", "route", "status"], registry=REGISTRY)
@@ -52,16 +56,11 @@ def register_job_collector(database_url: str) -> None:
     _collector.database_url = database_url
 
 
-class MetricsMiddleware:
-    """Pure ASGI middleware (cheaper than BaseHTTPMiddleware): latency and count per route template."""
+class MetricsMiddleware(HttpMiddleware):
+    """Pure ASGI middleware (cheaper than BaseHTTPMiddleware): latency and count per route template. A request
+    whose client disconnected counts as 499, not as a 500."""
 
-    def __init__(self, app: ASGIApp) -> None:
-        self.app = app
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
+    async def handle(self, scope: Scope, receive: Receive, send: Send) -> None:
         start, status = time.perf_counter(), [500]
 
         async def send_wrapper(message: Message) -> None:
@@ -71,6 +70,9 @@ class MetricsMiddleware:
 
         try:
             await self.app(scope, receive, send_wrapper)
+        except asyncio.CancelledError:  # the server cancelled the request because its client went away
+            status[0] = CLIENT_CLOSED_REQUEST if status[0] == 500 else status[0]
+            raise
         finally:
             path = getattr(scope.get("route"), "path", "unmatched")
             LATENCY.labels(scope["method"], path).observe(time.perf_counter() - start)

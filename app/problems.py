@@ -6,12 +6,20 @@ useful, extension members (`errors`, `limit`, ...).
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
+
+from app.metrics import CLIENT_CLOSED_REQUEST
+from app.request_id import HEADER as REQUEST_ID_HEADER
+from app.request_id import request_id_of
+
+log = logging.getLogger("diffopt.api")
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 TYPE_BASE = "https://diffopt.dev/problems/"
@@ -113,8 +121,16 @@ def install_handlers(app: FastAPI) -> None:
         detail = "; ".join(f"{'.'.join(e['loc'])}: {e['msg']}" for e in errors)
         return problem_response(Unprocessable(detail, errors=errors), request.url.path)
 
+    @app.exception_handler(ClientDisconnect)
+    async def _gone(request: Request, exc: ClientDisconnect) -> Response:
+        """Nobody reads this answer; 499 (nginx's "client closed request") keeps it out of the 500s."""
+        return Response(status_code=CLIENT_CLOSED_REQUEST)
+
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception) -> JSONResponse:
-        problem = Problem("internal error; the request id is in the server log")
+        rid = request_id_of(request)
+        log.error("internal error on %s %s, request_id=%s", request.method, request.url.path, rid, exc_info=exc)
+        problem = Problem(f"internal error; quote request id {rid} (it is in the server log)", request_id=rid,
+                          headers={REQUEST_ID_HEADER: rid})
         problem.status, problem.slug, problem.title = 500, "internal-error", "Internal server error"
         return problem_response(problem, request.url.path)

@@ -6,6 +6,7 @@ import base64
 import binascii
 import datetime as dt
 import json
+import re
 
 from sqlalchemy import and_, func, or_, select, update
 from sqlalchemy.orm import Session
@@ -13,6 +14,9 @@ from sqlalchemy.orm import Session
 from app.problems import NotFound, Unprocessable
 from app.schemas import ArtifactRead, InputRead, JobError, JobOptions, JobRead
 from service.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, utcnow
+
+
+JOB_ID_RE = re.compile(r"[0-9a-f]{32}")
 
 
 def job_url(job_id: str) -> str:
@@ -43,7 +47,7 @@ def to_read(session: Session, job: Job, with_position: bool = True) -> JobRead:
 
 def get_owned(session: Session, owner: ApiKey, job_id: str) -> Job:
     """The job, or 404 when it does not exist or belongs to another key (never 403)."""
-    job = session.get(Job, job_id) if len(job_id) <= 64 else None
+    job = session.get(Job, job_id) if JOB_ID_RE.fullmatch(job_id) else None  # no query for a malformed id
     if job is None or job.owner_id != owner.id:
         raise NotFound(f"no job {job_id!r}")
     return job
@@ -64,11 +68,12 @@ def decode_cursor(cursor: str) -> tuple[dt.datetime, str]:
         raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
         created, job_id = json.loads(raw)
         when = dt.datetime.fromisoformat(created)
-        if when.tzinfo is None or not isinstance(job_id, str):
-            raise ValueError
+        if when.tzinfo is None or not isinstance(job_id, str) or not JOB_ID_RE.fullmatch(job_id):
+            raise ValueError  # a job id is 32 hex digits: nothing else (a NUL, say) may reach the query
         return when, job_id
     except (binascii.Error, ValueError, TypeError, UnicodeDecodeError):
-        raise Unprocessable(f"invalid cursor {cursor[:80]!r}: pass a `next_cursor` from an earlier page") from None
+        raise Unprocessable(f"invalid cursor {cursor[:80]!r} (at most 512 characters): pass a `next_cursor` "
+                            "from an earlier page") from None
 
 
 def list_jobs(session: Session, owner: ApiKey, statuses: list[str], limit: int,

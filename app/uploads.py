@@ -73,7 +73,8 @@ class _Parser:
             if self.out.path is not None:
                 raise Unprocessable("send exactly one `file` part")
             self._is_file = True
-            self.out.filename = opts.get(b"filename", b"upload").decode("utf-8", "replace")[-255:] or "upload"
+            name = opts.get(b"filename", b"upload").decode("utf-8", "replace").replace("\x00", "")
+            self.out.filename = name[-255:] or "upload"  # stored in the job row: no NUL (PostgreSQL refuses it)
             self.out.path = self.staging_dir / f"{uuid.uuid4().hex}.part"
             self._fh = self.out.path.open("wb")
         elif sum(len(v) for v in self.out.fields.values()) >= MAX_FIELDS:

@@ -222,7 +222,7 @@ def test_list_is_newest_first_with_cursor_pages_and_status_filter(tmp_path: Path
 def test_path_like_artifact_names_are_rejected(api: Api, name: str) -> None:
     job = api.post(bundle_bytes()).json()
     r = api.client.get(f"/v1/jobs/{job['id']}/artifacts/{name}", headers=api.h())
-    assert r.status_code in (404, 422), r.text
+    assert r.status_code in ((400,) if "%00" in name else (404, 422)), r.text  # a NUL: app/nul_guard.py
     assert r.headers["content-type"].startswith(PROBLEM)
     if r.status_code == 422:
         assert "no paths" in r.json()["detail"]

@@ -4,7 +4,10 @@ over-limit video is refused before any frame is decoded."""
 
 from __future__ import annotations
 
+import base64
 import io
+import json
+import logging
 import types
 from collections.abc import Callable
 from pathlib import Path
@@ -12,6 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
+from starlette.requests import ClientDisconnect
 
 import app.validation
 from conftest import bundle_bytes
@@ -164,3 +169,83 @@ def test_a_zip_bomb_is_refused_with_the_api_peak_rss_bounded(api: Api) -> None:
         assert growth < 150 << 20, f"peak RSS grew by {growth / 2**20:.0f} MB"
     assert api.post(bomb, "bomb.npz").json()["limit"]["max_member_bytes"] > 0
     assert api.leftovers() == ([], 0)
+
+
+def _cursor(created: str, job_id: str) -> str:
+    return base64.urlsafe_b64encode(json.dumps([created, job_id]).encode()).decode().rstrip("=")
+
+
+NUL_CASES = {  # case -> (path and query, status, words in detail)
+    "job_id_path": ("/v1/jobs/%00", 400, ("the path contains a NUL",)),
+    "artifacts_path": ("/v1/jobs/ab%00cd/artifacts", 400, ("the path contains a NUL",)),
+    "cursor_query": ("/v1/jobs?cursor=%00", 400, ("query parameter 'cursor' contains a NUL",)),
+    "status_query": ("/v1/jobs?status=queued%00", 400, ("query parameter 'status' contains a NUL",)),
+    "cursor_holding_nul": ("/v1/jobs?cursor=" + _cursor("2026-01-01T00:00:00+00:00", "\u0000"), 422,
+                           ("invalid cursor", "512 characters")),
+    "cursor_holding_other_id": ("/v1/jobs?cursor=" + _cursor("2026-01-01T00:00:00+00:00", "x'; --"), 422,
+                                ("invalid cursor",)),
+}
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def any_db_api(request: pytest.FixtureRequest, tmp_path: Path) -> Api:
+    return Api(tmp_path, request.getfixturevalue("sqlite_url" if request.param == "sqlite" else "pg_url"))
+
+
+@pytest.mark.parametrize("case", sorted(NUL_CASES))
+def test_nul_characters_are_refused_before_they_reach_the_database(any_db_api: Api, case: str) -> None:
+    target, status, words = NUL_CASES[case]
+    body = assert_problem(any_db_api.client.get(target, headers=any_db_api.h()), status, *words)
+    if status == 400:
+        assert body["field"] in body["detail"]
+        assert body["limit"] == "no U+0000 characters"
+
+
+def test_nul_in_form_values_and_the_file_name(any_db_api: Api) -> None:
+    api = any_db_api
+    assert_problem(api.post(bundle_bytes(), preset="fast\x00"), 422, "form field(s) preset", "NUL")
+    boundary = "b0undary"  # by hand: httpx would percent-encode the NUL in the file name
+    raw = (f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="walk\x00.npz"\r\n'
+           "Content-Type: application/octet-stream\r\n\r\n").encode() + bundle_bytes() \
+        + f"\r\n--{boundary}--\r\n".encode()
+    r = api.client.post("/v1/jobs", content=raw,
+                        headers={**api.h(), "Content-Type": f"multipart/form-data; boundary={boundary}"})
+    assert r.status_code == 202, r.text
+    assert r.json()["input"]["name"] == "walk.npz"
+
+
+def test_a_500_carries_a_request_id_in_body_header_and_log(api: Api, monkeypatch: pytest.MonkeyPatch,
+                                                          caplog: pytest.LogCaptureFixture) -> None:
+    import app.routes.jobs
+
+    def broken(*_args: object) -> None:
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(app.routes.jobs, "get_owned", broken)
+    client = TestClient(api.client.app, raise_server_exceptions=False)
+    with caplog.at_level(logging.ERROR, logger="diffopt.api"):
+        r = client.get("/v1/jobs/" + "0" * 32, headers=api.h())
+    body = assert_problem(r, 500, "request id")
+    rid = body["request_id"]
+    assert len(rid) == 32 and r.headers["x-request-id"] == rid and rid in body["detail"]
+    assert any(rid in rec.getMessage() and rec.exc_info for rec in caplog.records)
+    ok = api.client.get("/healthz", headers={"X-Request-ID": "trace-12345678"})
+    assert ok.headers["x-request-id"] == "trace-12345678"
+    assert len(api.client.get("/healthz", headers={"X-Request-ID": "bad id\n"}).headers["x-request-id"]) == 32
+
+
+def test_a_client_disconnect_is_not_counted_as_a_500(api: Api, monkeypatch: pytest.MonkeyPatch) -> None:
+    import app.routes.jobs
+    from app.metrics import REGISTRY
+
+    async def gone(*_args: object) -> None:
+        raise ClientDisconnect()
+
+    def count(status: str) -> float:
+        labels = {"method": "POST", "route": "/v1/jobs", "status": status}
+        return REGISTRY.get_sample_value("diffopt_http_requests_total", labels) or 0.0
+
+    before = count("500"), count("499")
+    monkeypatch.setattr(app.routes.jobs, "receive_upload", gone)
+    assert api.post(bundle_bytes()).status_code == 499
+    assert (count("500"), count("499")) == (before[0], before[1] + 1)
