@@ -2,7 +2,8 @@
 
 Order of a POST /v1/jobs: auth -> Idempotency-Key lookup (409 while in flight) -> per-key cap (429) ->
 stream the upload to staging (413 past the cap) -> same key + other payload: 422, same payload: replay ->
-options (422) -> content checks (415/422) -> move into the upload store, insert the job, commit -> send the task.
+options (422) -> content checks (415/422) -> move into the upload store -> under the key's row lock: the cap again
+(429) and the insert, commit (a failure removes the stored file) -> send the task.
 """
 
 from __future__ import annotations

@@ -58,6 +58,13 @@ def active_count(session: Session, owner: ApiKey) -> int:
     return int(session.scalar(q) or 0)
 
 
+def lock_owner(session: Session, owner: ApiKey) -> None:
+    """Hold the key's row until the transaction ends, so counting its active jobs and inserting one is atomic: a
+    no-op UPDATE as the transaction's first statement takes PostgreSQL's row lock and SQLite's write lock (a
+    SELECT ... FOR UPDATE would take no lock on SQLite). A concurrent admission for the key waits here."""
+    session.execute(update(ApiKey).where(ApiKey.id == owner.id).values(name=ApiKey.name))
+
+
 def encode_cursor(job: Job) -> str:
     raw = json.dumps([job.created_at.isoformat(), job.id]).encode()
     return base64.urlsafe_b64encode(raw).decode().rstrip("=")

@@ -48,6 +48,9 @@ class ServiceSettings(BaseSettings):
     """Key prefix of uploads in the bucket."""
     upload_retention_s: float = 0.0
     """How long an input is kept after its job ended (0 = removed at once)."""
+    orphan_upload_grace_s: float = 3600.0
+    """An upload file with no job row (its request failed after storing it) is removed by the reaper once older
+    than this; younger ones may belong to a request still committing its row."""
     body_models: tuple[str, ...] = (BODY_MODEL_NAME,)
     """Body models jobs may ask for: the shipped one plus names installed on every worker in its `body_dir`
     (`diffopt body import-smpl`), e.g. DIFFOPT_BODY_MODELS='["anny-canonical-22", "smpl-neutral"]'."""

@@ -41,6 +41,9 @@ class UploadStore(Protocol):
 
     def exists(self, key: str) -> bool: ...
 
+    def keys_older_than(self, age_s: float, now: float, limit: int) -> list[str]:
+        """Up to `limit` stored keys last written more than `age_s` seconds before `now` (Unix time)."""
+
 
 class LocalUploadStore:
     """A directory (a shared volume when API and workers run on different machines)."""
@@ -68,6 +71,18 @@ class LocalUploadStore:
 
     def exists(self, key: str) -> bool:
         return self._path(key).is_file()
+
+    def keys_older_than(self, age_s: float, now: float, limit: int) -> list[str]:
+        keys = []
+        for entry in os.scandir(self.root):
+            if len(keys) >= limit:
+                break
+            try:
+                if KEY_RE.fullmatch(entry.name) and entry.is_file() and now - entry.stat().st_mtime > age_s:
+                    keys.append(entry.name)
+            except FileNotFoundError:  # removed meanwhile
+                pass
+        return keys
 
 
 class S3UploadStore:
@@ -114,6 +129,17 @@ class S3UploadStore:
         except Exception:  # botocore ClientError 404; the client class is not importable without boto3
             return False
         return True
+
+    def keys_older_than(self, age_s: float, now: float, limit: int) -> list[str]:
+        keys = []
+        for page in self.client.get_paginator("list_objects_v2").paginate(Bucket=self.bucket, Prefix=self.prefix):
+            for obj in page.get("Contents", []):
+                name = obj["Key"][len(self.prefix):]
+                if KEY_RE.fullmatch(name) and now - obj["LastModified"].timestamp() > age_s:
+                    keys.append(name)
+                if len(keys) >= limit:
+                    return keys
+        return keys
 
 
 def make_upload_store(settings: ServiceSettings) -> LocalUploadStore | S3UploadStore:

@@ -249,3 +249,45 @@ def test_a_client_disconnect_is_not_counted_as_a_500(api: Api, monkeypatch: pyte
     monkeypatch.setattr(app.routes.jobs, "receive_upload", gone)
     assert api.post(bundle_bytes()).status_code == 499
     assert (count("500"), count("499")) == (before[0], before[1] + 1)
+
+
+def test_a_failed_insert_removes_the_stored_file(api: Api, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The row insert fails for real (a duplicate primary key) after the file was stored: nothing stays."""
+    import app.admission
+
+    first = api.post(bundle_bytes()).json()
+    real_new_job = app.admission.new_job
+
+    def duplicate_id(*args: object) -> object:
+        job = real_new_job(*args)
+        job.id = first["id"]  # the database refuses the second row with this id
+        return job
+
+    monkeypatch.setattr(app.admission, "new_job", duplicate_id)
+    client = TestClient(api.client.app, raise_server_exceptions=False)
+    r = client.post("/v1/jobs", headers=api.h(), files={"file": ("b.npz", bundle_bytes(frames=13))})
+    assert r.status_code == 500 and r.json()["request_id"]
+    files, count = api.leftovers()
+    assert [p.name for p in files] == [f"{first['id']}.npz"] and count == 1
+
+
+def test_concurrent_submissions_past_the_cap_admit_exactly_the_cap(any_db_api: Api) -> None:
+    """12 POSTs at once for one key with max_active_jobs_per_key=4: the cap is checked again under the key's row
+    lock with the insert, so exactly 4 are admitted (all 12 were, before) and the 8 others leave nothing."""
+    from concurrent.futures import ThreadPoolExecutor
+    from threading import Barrier
+
+    api = any_db_api
+    assert api.settings.max_active_jobs_per_key == 4
+    key, start = api.new_key("burst"), Barrier(12)
+
+    def submit(i: int) -> int:
+        start.wait()
+        return api.post(bundle_bytes(frames=12 + i), key=key).status_code
+
+    with ThreadPoolExecutor(12) as pool:
+        statuses = sorted(pool.map(submit, range(12)))
+    assert statuses == [202] * 4 + [429] * 8
+    ids = {j["id"] for j in api.client.get("/v1/jobs", headers=api.h(key)).json()["items"]}
+    stored = {p.stem for p in api.settings.resolved_upload_dir.glob("*.npz")}
+    assert len(ids) == 4 and stored == ids

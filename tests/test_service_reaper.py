@@ -4,6 +4,8 @@ the reaper, and removal of inputs when jobs end."""
 from __future__ import annotations
 
 import datetime as dt
+import os
+import time
 from pathlib import Path
 
 from kombu import Connection
@@ -94,3 +96,23 @@ def test_inputs_of_ended_jobs_are_removed_after_the_retention(tmp_path: Path, sq
     assert reap_once(settings)["inputs_removed"] == 1
     assert not store.exists(f"{ids[0]}.npz") and store.exists(f"{ids[1]}.npz")
     assert status(sqlite_url, ids[0]).input_key is None
+
+
+def test_orphaned_upload_files_are_removed_after_the_grace_period(tmp_path: Path, sqlite_url: str) -> None:
+    """An upload no job row names (its request failed after storing it) goes once older than the grace period."""
+    settings = service_settings(tmp_path, sqlite_url, orphan_upload_grace_s=600)
+    store = LocalUploadStore(settings.resolved_upload_dir)
+    owned, orphan_old, orphan_young = "a" * 32 + ".video", "b" * 32 + ".npz", "c" * 32 + ".video"
+    job_id = add_job(sqlite_url, status="queued", input_key=owned)
+    for key in (owned, orphan_old, orphan_young):
+        staged = store.staging_dir / "x.part"
+        staged.write_bytes(b"123")
+        store.put(staged, key)
+    an_hour_ago = time.time() - 3600
+    for key in (owned, orphan_old):
+        os.utime(store.root / key, (an_hour_ago, an_hour_ago))
+    (store.root / "notes.txt").write_text("not an upload key: never touched")
+    assert reap_once(settings)["orphans_removed"] == 1
+    assert not store.exists(orphan_old)
+    assert store.exists(owned) and store.exists(orphan_young) and (store.root / "notes.txt").exists()
+    assert status(sqlite_url, job_id).status == "queued"

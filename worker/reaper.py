@@ -1,5 +1,6 @@
 """The reaper: jobs whose worker died are re-queued (or failed after the attempt cap), never left `running`;
-inputs of ended jobs are removed after the retention time; old idempotency records are purged."""
+inputs of ended jobs are removed after the retention time, upload files no job names after a grace period; old
+idempotency records are purged."""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ log = logging.getLogger("diffopt.reaper")
 
 def reap_once(settings: WorkerSettings) -> dict[str, int]:
     """One pass; returns counts of requeued, failed and purged items."""
-    counts = {"requeued": 0, "failed": 0, "inputs_removed": 0, "idempotency_purged": 0}
+    counts = {"requeued": 0, "failed": 0, "inputs_removed": 0, "orphans_removed": 0, "idempotency_purged": 0}
     resend: list[str] = []
     with session_scope(settings.resolved_database_url) as s:
         for job in s.scalars(select(Job).where(Job.status == "running").with_for_update(skip_locked=True)):
@@ -40,6 +41,7 @@ def reap_once(settings: WorkerSettings) -> dict[str, int]:
         log.warning("job %s lost its worker; re-queued", job_id)
         send_job(settings, job_id)
     counts["inputs_removed"] = remove_ended_inputs(settings)
+    counts["orphans_removed"] = remove_orphan_uploads(settings, now=time.time())
     with session_scope(settings.resolved_database_url) as s:
         counts["idempotency_purged"] = purge_idempotency(s, settings)
     store = make_upload_store(settings)
@@ -58,6 +60,22 @@ def remove_ended_inputs(settings: WorkerSettings) -> int:
             job.input_key = None
             removed += 1
     return removed
+
+
+def remove_orphan_uploads(settings: WorkerSettings, now: float, batch: int = 500) -> int:
+    """Remove stored uploads that no job row names and that are older than `orphan_upload_grace_s` (left by a
+    request that failed after storing its file, or by an API process killed in between)."""
+    store = make_upload_store(settings)
+    old = store.keys_older_than(settings.orphan_upload_grace_s, now, batch)
+    if not old:
+        return 0
+    with session_scope(settings.resolved_database_url) as s:
+        known = set(s.scalars(select(Job.input_key).where(Job.input_key.in_(old))))
+    orphans = [key for key in old if key not in known]
+    for key in orphans:
+        log.warning("reaper: removing upload %s, which no job names", key)
+        store.delete(key)
+    return len(orphans)
 
 
 def reap_forever(settings: WorkerSettings, stop: threading.Event) -> None:

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from app import admission, metrics
 from app.auth import require_key
 from app.deps import get_session, releases_connection
-from app.repository import active_count, get_owned, job_url, list_jobs, request_cancel, to_read
+from app.repository import active_count, get_owned, job_url, list_jobs, lock_owner, request_cancel, to_read
 from app.problems import Conflict, NotReady, Problem, Unprocessable
 from app.schemas import SPEC, JobList, JobOptions, JobRead, ProblemRead
 from app.settings import ApiSettings
@@ -81,7 +81,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
     record = None
     if idem_key is not None:
         record = await run_in_threadpool(_claim, session, owner, idem_key, settings)
-    upload = None
+    upload, stored = None, None
     try:
         if record is None:
             active = await run_in_threadpool(_active_count, session, owner)
@@ -104,12 +104,14 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
         job_id = uuid.uuid4().hex
         key = f"{job_id}.{'npz' if kind == 'bundle' else 'video'}"
         await run_in_threadpool(store.put, upload.path, key)
-        upload.path = None
-        body = await run_in_threadpool(_insert, session, owner, options, kind, upload, key, info, job_id,
-                                       idem_key, digest)
+        upload.path, stored = None, key
+        body = await run_in_threadpool(_insert, session, owner, settings, options, kind, upload, key, info,
+                                       job_id, idem_key, digest)
     except BaseException as exc:
         if upload is not None:
             upload.discard()
+        if stored is not None:  # its row was not committed: no file may outlive the request
+            await run_in_threadpool(store.delete, stored)
         if idem_key is not None and record is None and not isinstance(exc, Conflict):
             await run_in_threadpool(admission.release_idempotency, session, owner, idem_key)
         if isinstance(exc, Problem):
@@ -140,15 +142,23 @@ def _active_count(session: Session, owner: ApiKey) -> int:
         session.close()  # no connection may be held while the upload streams in
 
 
-def _insert(session: Session, owner: ApiKey, options: JobOptions, kind: str, upload: ReceivedUpload, key: str,
-            info: dict, job_id: str, idem_key: str | None, digest: str) -> dict:
-    job = admission.new_job(owner, options, kind, upload.filename, upload.size, upload.sha256, key, info, job_id)
-    session.add(job)
-    session.flush()
-    body = to_read(session, job).model_dump(mode="json")
-    if idem_key is not None:
-        admission.finish_idempotency(session, owner, idem_key, digest, 202, body, job_id)
-    session.commit()
+def _insert(session: Session, owner: ApiKey, settings: ApiSettings, options: JobOptions, kind: str,
+            upload: ReceivedUpload, key: str, info: dict, job_id: str, idem_key: str | None, digest: str) -> dict:
+    """The quota check and the insert in one transaction, under the key's row lock (atomic on both engines)."""
+    try:
+        lock_owner(session, owner)
+        admission.check_quota(session, owner, settings, active_count(session, owner))
+        job = admission.new_job(owner, options, kind, upload.filename, upload.size, upload.sha256, key, info,
+                                job_id)
+        session.add(job)
+        session.flush()
+        body = to_read(session, job).model_dump(mode="json")
+        if idem_key is not None:
+            admission.finish_idempotency(session, owner, idem_key, digest, 202, body, job_id)
+        session.commit()
+    except BaseException:
+        session.rollback()  # at once: the lock must not wait for the session's teardown
+        raise
     return body
 
 
