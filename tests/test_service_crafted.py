@@ -291,3 +291,16 @@ def test_concurrent_submissions_past_the_cap_admit_exactly_the_cap(any_db_api: A
     ids = {j["id"] for j in api.client.get("/v1/jobs", headers=api.h(key)).json()["items"]}
     stored = {p.stem for p in api.settings.resolved_upload_dir.glob("*.npz")}
     assert len(ids) == 4 and stored == ids
+
+
+def test_a_huge_frame_size_is_refused_without_decoding_memory(api: Api, tmp_path: Path) -> None:
+    """A small MJPEG of 6000x6000 frames (the issue's 10000x10000 one cost +735 MB): one decoded frame would take
+    over 100 MB (BGR) plus the decoder's own; refused from the declared size, the API grows by far less."""
+    content = mjpeg(tmp_path / "huge.avi", (6000, 6000), frames=2)
+    assert len(content) < 4 << 20
+    Path("/proc/self/clear_refs").write_text("5")
+    idle = _proc_status_bytes("VmRSS")
+    body = assert_problem(api.post(content, "huge.avi"), 422, "6000x6000", "4096 px")
+    growth = _proc_status_bytes("VmHWM") - idle
+    assert body["reason"] == "video-limits" and growth < 60 << 20, f"peak RSS grew by {growth / 2**20:.0f} MB"
+    assert api.leftovers() == ([], 0)
