@@ -41,8 +41,8 @@ class UploadStore(Protocol):
 
     def exists(self, key: str) -> bool: ...
 
-    def keys_older_than(self, age_s: float, now: float, limit: int) -> list[str]:
-        """Up to `limit` stored keys last written more than `age_s` seconds before `now` (Unix time)."""
+    def keys_older_than(self, age_s: float, now: float) -> Iterator[str]:
+        """The stored keys last written more than `age_s` seconds before `now` (Unix time), lazily."""
 
 
 class LocalUploadStore:
@@ -72,17 +72,14 @@ class LocalUploadStore:
     def exists(self, key: str) -> bool:
         return self._path(key).is_file()
 
-    def keys_older_than(self, age_s: float, now: float, limit: int) -> list[str]:
-        keys = []
-        for entry in os.scandir(self.root):
-            if len(keys) >= limit:
-                break
-            try:
-                if KEY_RE.fullmatch(entry.name) and entry.is_file() and now - entry.stat().st_mtime > age_s:
-                    keys.append(entry.name)
-            except FileNotFoundError:  # removed meanwhile
-                pass
-        return keys
+    def keys_older_than(self, age_s: float, now: float) -> Iterator[str]:
+        with os.scandir(self.root) as entries:
+            for entry in entries:
+                try:
+                    if KEY_RE.fullmatch(entry.name) and entry.is_file() and now - entry.stat().st_mtime > age_s:
+                        yield entry.name
+                except FileNotFoundError:  # removed meanwhile
+                    pass
 
 
 class S3UploadStore:
@@ -130,16 +127,12 @@ class S3UploadStore:
             return False
         return True
 
-    def keys_older_than(self, age_s: float, now: float, limit: int) -> list[str]:
-        keys = []
+    def keys_older_than(self, age_s: float, now: float) -> Iterator[str]:
         for page in self.client.get_paginator("list_objects_v2").paginate(Bucket=self.bucket, Prefix=self.prefix):
             for obj in page.get("Contents", []):
                 name = obj["Key"][len(self.prefix):]
                 if KEY_RE.fullmatch(name) and now - obj["LastModified"].timestamp() > age_s:
-                    keys.append(name)
-                if len(keys) >= limit:
-                    return keys
-        return keys
+                    yield name
 
 
 def make_upload_store(settings: ServiceSettings) -> LocalUploadStore | S3UploadStore:

@@ -16,7 +16,7 @@ from service.db.models import ApiKey, Job, utcnow
 from service.db.session import session_scope
 from service.storage import LocalUploadStore
 from worker import jobstate
-from worker.reaper import reap_once
+from worker.reaper import reap_once, remove_orphan_uploads
 
 
 def add_job(url: str, **values: object) -> str:
@@ -115,4 +115,6 @@ def test_orphaned_upload_files_are_removed_after_the_grace_period(tmp_path: Path
     assert reap_once(settings)["orphans_removed"] == 1
     assert not store.exists(orphan_old)
     assert store.exists(owned) and store.exists(orphan_young) and (store.root / "notes.txt").exists()
+    assert remove_orphan_uploads(settings, now=time.time() + 3600, batch=1) == 1  # later; one key per batch
+    assert store.exists(owned) and not store.exists(orphan_young)
     assert status(sqlite_url, job_id).status == "queued"

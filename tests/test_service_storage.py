@@ -87,7 +87,7 @@ def test_s3_store_round_trip_through_the_client(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("backend", ["local", "s3"])
 def test_stores_list_the_keys_older_than_an_age(backend: str, tmp_path: Path) -> None:
-    """What the reaper's orphan sweep reads: only service keys, only old ones, at most `limit`."""
+    """What the reaper's orphan sweep reads: only service keys, only old ones."""
     bucket = Bucket()
     store = LocalUploadStore(tmp_path / "u") if backend == "local" else S3UploadStore(
         "inputs", prefix="up/", staging_dir=tmp_path, client=bucket)
@@ -106,6 +106,5 @@ def test_stores_list_the_keys_older_than_an_age(backend: str, tmp_path: Path) ->
         for key in keys[:2]:
             bucket.modified["inputs", "up/" + key] = dt.datetime.fromtimestamp(now - 100, dt.UTC)
         bucket.modified["inputs", "up/README"] = dt.datetime.fromtimestamp(now - 100, dt.UTC)
-    assert sorted(store.keys_older_than(50, now, limit=10)) == keys[:2]
-    assert len(store.keys_older_than(50, now, limit=1)) == 1
-    assert sorted(store.keys_older_than(0, now + 1, limit=10)) == keys
+    assert sorted(store.keys_older_than(50, now)) == keys[:2]
+    assert sorted(store.keys_older_than(0, now + 1)) == keys

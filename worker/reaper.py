@@ -5,6 +5,7 @@ idempotency records are purged."""
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 import logging
 import threading
 import time
@@ -66,16 +67,16 @@ def remove_orphan_uploads(settings: WorkerSettings, now: float, batch: int = 500
     """Remove stored uploads that no job row names and that are older than `orphan_upload_grace_s` (left by a
     request that failed after storing its file, or by an API process killed in between)."""
     store = make_upload_store(settings)
-    old = store.keys_older_than(settings.orphan_upload_grace_s, now, batch)
-    if not old:
-        return 0
-    with session_scope(settings.resolved_database_url) as s:
-        known = set(s.scalars(select(Job.input_key).where(Job.input_key.in_(old))))
-    orphans = [key for key in old if key not in known]
-    for key in orphans:
-        log.warning("reaper: removing upload %s, which no job names", key)
-        store.delete(key)
-    return len(orphans)
+    keys, removed = store.keys_older_than(settings.orphan_upload_grace_s, now), 0
+    while old := list(itertools.islice(keys, batch)):  # a batch per query: bounded IN lists
+        with session_scope(settings.resolved_database_url) as s:
+            known = set(s.scalars(select(Job.input_key).where(Job.input_key.in_(old))))
+        for key in old:
+            if key not in known:
+                log.warning("reaper: removing upload %s, which no job names", key)
+                store.delete(key)
+                removed += 1
+    return removed
 
 
 def reap_forever(settings: WorkerSettings, stop: threading.Event) -> None:
