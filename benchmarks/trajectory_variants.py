@@ -23,6 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from accuracy_clips import TRIMMED_CLIPS, UNTRIMMED_CLIPS  # noqa: E402
 from diffopt_core.body.model import load_body  # noqa: E402
 from diffopt_core.eval.clips import load_mocap_clip, segments  # noqa: E402
 from diffopt_core.eval.scenario import make_scenario  # noqa: E402
@@ -31,6 +32,7 @@ from diffopt_core.eval.score import score_motion  # noqa: E402
 from diffopt_core.fit import fit, fit_preset, initial_motion  # noqa: E402
 from diffopt_core.odometer import load_default_odometer  # noqa: E402
 from diffopt_core.prior import load_default_prior  # noqa: E402
+from diffopt_core.prior.dataset import is_held_out  # noqa: E402
 from diffopt_core.runtime import set_threads  # noqa: E402
 
 MOCAP = ROOT.parent / "shared" / "data" / "mocap"
@@ -42,6 +44,17 @@ VALIDATION_CLIPS = (
     "bandai/dataset-2/dataset-2_run_exhausted_017.bvh.gz",
 )
 """Held out from the prior and the odometer (`prior.dataset.is_held_out`) and not in `accuracy_clips.py`."""
+LOCOMOTION = ("walk", "run", "jog", "dash", "step", "guide", "kick", "skip")
+
+
+def wide_clips() -> list[str]:
+    """Every held-out Bandai clip whose name says it travels (walks, runs, steps...), less the benchmark's clips and
+    VALIDATION_CLIPS: 50 clips, a start-only check too wide to fit every variant on."""
+    taken = {Path(c).name for c in (*TRIMMED_CLIPS, *UNTRIMMED_CLIPS, *VALIDATION_CLIPS)}
+    names = sorted(str(p.relative_to(MOCAP)) for p in MOCAP.glob("bandai/dataset-*/*.bvh.gz"))
+    return [n for n in names if is_held_out(Path(n).name.split(".")[0], 0.05) and Path(n).name not in taken
+            and any(w in Path(n).name for w in LOCOMOTION)]
+
 
 VARIANTS: dict[str, tuple[str, dict]] = {
     "init": ("init", {"start": "heuristic"}),
@@ -49,6 +62,9 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "init-body-anchor-1e-2": ("init", {"path": {"anchor": 1e-2}}),
     "init-body-anchor-1e-4": ("init", {"path": {"anchor": 1e-4}}),
     "init-body-no-heading": ("init", {"path": {"heading_from_travel": False}}),
+    "init-body-heading-gain-0.4": ("init", {"path": {"heading_gain": 0.4}}),
+    "init-body-heading-gain-0.55": ("init", {"path": {"heading_gain": 0.55}}),
+    "init-body-heading-gain-1": ("init", {"path": {"heading_gain": 1.0}}),
     "fit": ("fit", {}),
     "fit-no-heading": ("fit", {"path": {"heading_from_travel": False}}),
     "fit-heading-gain-1": ("fit", {"path": {"heading_gain": 1.0}}),
@@ -87,13 +103,16 @@ def main() -> int:
     ap.add_argument("--preset", default="default", help="fit preset")
     ap.add_argument("--camera", choices=("slam", "pan"), default="slam")
     ap.add_argument("--scenario", default="emdb-like")
+    ap.add_argument("--clip-set", choices=("validation", "wide"), default="validation",
+                    help="VALIDATION_CLIPS, or `wide_clips()` (50 clips; meant for the init-* variants)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     set_threads(2)
     body, prior, odometer = load_body(), load_default_prior(), load_default_odometer()
     cfg = scenario_preset(args.scenario)
     rows: list[dict] = []
-    for name in VALIDATION_CLIPS:
+    clips = VALIDATION_CLIPS if args.clip_set == "validation" else wide_clips()
+    for name in clips:
         clip = load_mocap_clip(MOCAP / name)
         seg = segments(clip, cfg.fps, "trimmed")[0]
         for seed in args.seeds:
@@ -114,7 +133,7 @@ def main() -> int:
                 if args.json:
                     args.json.write_text(json.dumps({"args": vars(args) | {"json": str(args.json)}, "rows": rows},
                                                     indent=1))
-    print(f"\n{args.camera} camera, {len(VALIDATION_CLIPS)} clips x seeds {args.seeds}, fit preset {args.preset}\n")
+    print(f"\n{args.camera} camera, {len(clips)} clips x seeds {args.seeds}, fit preset {args.preset}\n")
     print("| variant | " + " | ".join(k for _, k in METRICS) + " |")
     print("|---|" + "---:|" * len(METRICS))
     for variant in args.variants:
