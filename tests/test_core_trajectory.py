@@ -149,9 +149,9 @@ def test_the_heading_offset_is_the_angle_between_the_two_directions_of_travel():
     offset = travel_heading_offset(path, v, np.ones(T), fps, BodyPathConfig(heading_gain=1.0))
     assert np.degrees(offset) == pytest.approx(12.0, abs=0.1)
     untrusted = travel_heading_offset(path, v, np.zeros(T), fps, BodyPathConfig(heading_gain=1.0))
-    assert np.all(untrusted == 0.0)  # no trusted camera, no evidence
+    assert untrusted == 0.0  # no trusted camera, no evidence
     standing = travel_heading_offset(path * 0.01, v * 0.01, np.ones(T), fps, BodyPathConfig(heading_gain=1.0))
-    assert np.all(standing == 0.0)  # 5 cm of travel says nothing about the heading
+    assert standing == 0.0  # 5 cm of travel says nothing about the heading
 
 
 def test_the_start_takes_a_yaw_bias_of_the_regressor_out_of_the_path(follow_scene, odometer):

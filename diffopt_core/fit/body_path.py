@@ -160,9 +160,9 @@ def camera_from_person(path: np.ndarray, rel: np.ndarray, C_scaled: np.ndarray, 
 
 
 def travel_heading_offset(camera_path: np.ndarray, v: np.ndarray, trust: np.ndarray, fps: float,
-                          cfg: BodyPathConfig) -> np.ndarray:
-    """(T,) yaw (radians, about +Y) that turns the body's direction of travel towards the camera-based one; zeros
-    where the evidence is too thin (see `BodyPathConfig.heading_*`).
+                          cfg: BodyPathConfig) -> float:
+    """The yaw (radians, about +Y) that turns the body's direction of travel towards the camera-based one; 0 where
+    the evidence is too thin (see `BodyPathConfig.heading_*`).
 
     Over each span of `scale_window_s`, the camera-based displacement dP and the body's own dB (both horizontal)
     give a complex product conj(dB) dP whose angle is the yaw error and whose magnitude weights it (fast, long
@@ -172,7 +172,7 @@ def travel_heading_offset(camera_path: np.ndarray, v: np.ndarray, trust: np.ndar
     T = len(camera_path)
     k = max(1, min(T - 1, int(round(cfg.scale_window_s * fps))))
     if T < 3:
-        return np.zeros(T)
+        return 0.0
     dP = _displacements(camera_path[:, [0, 2]], k)
     dB = _displacements(body_displacements(v, fps)[:, [0, 2]], k)
     w = np.minimum(trust[k:], trust[:-k])
@@ -184,5 +184,5 @@ def travel_heading_offset(camera_path: np.ndarray, v: np.ndarray, trust: np.ndar
     angle = float(np.angle(total))
     if travel < cfg.heading_min_travel_m or abs(total) < cfg.heading_min_agreement * strength \
             or abs(angle) > np.radians(cfg.heading_max_deg):
-        return np.zeros(T)
-    return np.full(T, cfg.heading_gain * angle)
+        return 0.0
+    return cfg.heading_gain * angle

@@ -220,7 +220,7 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
     trust = torch.as_tensor(bundle.cam_trust, dtype=f64) if given else torch.ones(T, dtype=f64)
     extra: dict = {"cam_trust": trust, "cam_static": bool(bundle.cam_static)}
     joints_rel = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0]  # world-oriented, pelvis at the origin
-    body_yaw = torch.eye(3, dtype=f64).expand(T, 3, 3)
+    M_path = M
     if odometer is None:
         p_w1 = a + s * C
         C_metric = s * C
@@ -232,20 +232,20 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
         p_w1, C_metric, s, info = _body_path(a, C, s, M, odo.velocity_world.double(), trust, bundle.fps, path,
                                              check=not bundle.cam_static)
         warnings.extend(info.pop("warnings"))
-        fix = info.pop("heading_offset").double()
-        extra["heading_correction_deg"] = float(torch.rad2deg(fix[0]))
-        body_yaw = yaw_rotmat(fix)  # the root turns by fix_t; the world turns by -fix_0 so frame 0 still faces +Z
-        M = yaw_rotmat(-fix[0]) @ M
-        joints_rel = torch.einsum("tab,tjb->tja", yaw_rotmat(fix - fix[0]), joints_rel)
+        fix = info.pop("heading_offset")
+        extra["heading_correction_deg"] = float(np.degrees(fix))
+        # The root turns by `fix` against the path; turning the path and camera by -fix instead keeps frame 0
+        # facing +Z.
+        M_path = yaw_rotmat(torch.tensor(-fix, dtype=f64)) @ M
         extra.update(info)
-    root_w1 = (M @ p_w1[..., None])[..., 0]
+    root_w1 = (M_path @ p_w1[..., None])[..., 0]
     joints_w1 = joints_rel + root_w1[:, None]
     origin = torch.from_numpy(floor_origin(root_w1.numpy(), joints_w1.numpy(), rest.numpy(),
                                            None if contacts is None else contacts.numpy()))
     x_init = root_w1 - origin
     theta = theta_cam.clone()
-    theta[:, 0] = body_yaw @ M @ G_w1[:, 0]
-    cam_R = R @ M.T
+    theta[:, 0] = M @ G_w1[:, 0]
+    cam_R = R @ M_path.T
     cam_t = -(R @ C_metric[..., None])[..., 0] + (cam_R @ origin)
     return FitStart(rest_joints=rest, shape=shape, theta_init=theta, x_init=x_init, cam_R=cam_R, cam_t=cam_t,
                     cam_K=K, keypoints=kp, slam_scale=s, up_in_bundle=up, warnings=warnings, contacts=contacts,
@@ -274,15 +274,15 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
         else:
             s_body = None
     s = stance_scale if s_body is None else s_body
-    yaw = travel_heading_offset(rel_M + s * C_M, v, w, fps, cfg) if cfg.heading_from_travel else np.zeros(len(v))
-    v = np.einsum("tab,tb->ta", to_np(yaw_rotmat(torch.from_numpy(yaw))), v)
+    yaw = travel_heading_offset(rel_M + s * C_M, v, w, fps, cfg) if cfg.heading_from_travel else 0.0
+    v = v @ to_np(yaw_rotmat(torch.tensor(yaw, dtype=torch.float64))).T
     path = fuse_path(rel_M + s * C_M, v, w, fps, cfg)
     cam = camera_from_person(path, rel_M, s * C_M, w, fps, cfg)
     back = lambda x: (M.T @ torch.from_numpy(x)[..., None])[..., 0]  # noqa: E731
     untrusted = float((w < 0.5).mean())
     info: dict = {"scale_source": "stance-foot" if s_body is None else "body",
                   "path_source": "body" if untrusted > 0.99 else "fused", "cam_trust": torch.from_numpy(w),
-                  "heading_offset": torch.from_numpy(yaw), "warnings": notes}
+                  "heading_offset": yaw, "warnings": notes}
     inconsistent = float((checked < 0.5).mean())
     if inconsistent > 0:
         info["warnings"].append(

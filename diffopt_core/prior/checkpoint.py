@@ -40,7 +40,8 @@ class PriorModel:
 
 def save_checkpoint(path: str | Path, denoiser: Denoiser, mean: torch.Tensor, std: torch.Tensor,
                     held_out: list[str], meta: dict[str, Any], half: bool = False) -> None:
-    sd = {k: (v.half() if half and v.is_floating_point() else v).clone() for k, v in denoiser.state_dict().items()}
+    sd = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu().clone()
+          for k, v in denoiser.state_dict().items()}  # a CPU checkpoint, wherever the denoiser trained
     save_blob(path, {"format": FORMAT, "denoiser": denoiser.config.to_dict(), "state_dict": sd,
                      "mean": mean.float().clone(), "std": std.float().clone(), "held_out": list(held_out),
                      "meta": meta})

@@ -171,8 +171,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
     def save(final: bool) -> None:
         meta.update(steps=step, wall_s=round(wall(), 1), final=final,
                     val_ema=validation_loss(ema, diffusion, val_windows, VAL_T))
-        ema_cpu = copy.deepcopy(ema).cpu()
-        save_checkpoint(out / "prior.pt", ema_cpu, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
+        save_checkpoint(out / "prior.pt", ema, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
                         half=True)
         torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                     "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "step": step, "elapsed": wall(), "history": history,
