@@ -57,11 +57,19 @@ def test_panning_clip_moves() -> None:
     assert 200 < np.nanmedian(kp[..., 0]) < 1700 and 100 < np.nanmedian(kp[..., 1]) < 1000
 
 
-def test_following_clip_moves() -> None:
-    r = _track("walker_follow.mp4", 1.0)
+def test_following_clip_moves_at_a_metric_pace() -> None:
+    """The camera follows a walker down a gravel road: the road under it gives the translation its scale in metres,
+    a slow walking pace (he takes about 0.8 steps/s), along the road (the camera's +z)."""
+    r = _track("walker_follow.mp4", 3.0)
     assert not r.camera.static and r.camera.motion == "moving"
     assert r.camera.translating.mean() > 0.5  # a forward dolly: parallax, not a rotation
-    assert np.linalg.norm(r.bundle.cam_t[-1]) > 0.0
+    assert r.bundle.cam_t_metric and r.camera_scale["source"] == "floor"
+    assert r.camera_scale["frames_measured"] > 0.5 * r.bundle.num_frames
+    C = -np.einsum("tji,tj->ti", r.bundle.cam_R, r.bundle.cam_t)
+    C0 = C @ r.bundle.cam_R[0].T  # in the first camera's axes
+    speed = np.linalg.norm(C0[-1] - C0[0]) / (r.bundle.num_frames / r.bundle.fps)
+    assert 0.3 < speed < 1.5
+    assert C0[-1, 2] - C0[0, 2] > 0.8 * np.linalg.norm(C0[-1] - C0[0])
 
 
 def test_frames_without_person_have_zero_confidence(tmp_path: Path) -> None:

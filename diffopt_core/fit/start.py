@@ -211,14 +211,16 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
     feet = [JOINT_INDEX[n] for n in ("left_ankle", "left_foot", "right_ankle", "right_foot")]
     toes = joints_c[:, feet] + p_cam[:, None]
     feet_rel = smooth_in_time((Rt[:, None] @ toes[..., None])[..., 0], bundle.fps, SCALE_SMOOTHING_S)
-    s = stance_foot_scale(feet_rel, smooth_in_time(C, bundle.fps, SCALE_SMOOTHING_S))
+    metric = bundle.cam_t_metric and not bundle.cam_static
+    s = 1.0 if metric else stance_foot_scale(feet_rel, smooth_in_time(C, bundle.fps, SCALE_SMOOTHING_S))
     up = ground_normal(feet_rel + s * C[:, None], up)
     A = rotation_between(up, torch.tensor([0.0, 1.0, 0.0], dtype=f64))
     yaw = heading_angle(A @ G_w1[0, 0])
     M = yaw_rotmat(-yaw) @ A
     given = bundle.cam_trust is not None and not bundle.cam_static  # a static camera's zero translation is right
     trust = torch.as_tensor(bundle.cam_trust, dtype=f64) if given else torch.ones(T, dtype=f64)
-    extra: dict = {"cam_trust": trust, "cam_static": bool(bundle.cam_static)}
+    extra: dict = {"cam_trust": trust, "cam_static": bool(bundle.cam_static),
+                   "scale_source": "floor" if metric else "stance-foot"}
     joints_rel = (M @ (Rt[:, None] @ joints_c[..., None]))[..., 0]  # world-oriented, pelvis at the origin
     M_path = M
     if odometer is None:
@@ -230,7 +232,7 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
         contacts = odo.contact.double()
         extra["velocity_heading"] = odo.velocity_heading.double()
         p_w1, C_metric, s, info = _body_path(a, C, s, M, odo.velocity_world.double(), trust, bundle.fps, path,
-                                             check=not bundle.cam_static)
+                                             check=not bundle.cam_static, base_source=extra["scale_source"])
         warnings.extend(info.pop("warnings"))
         fix = info.pop("heading_offset")
         extra["heading_correction_deg"] = float(np.degrees(fix))
@@ -253,9 +255,11 @@ def prepare_start(bundle: TrackBundle, body: CanonicalBody, odometer=None,  # no
 
 
 def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Tensor, trust: Tensor, fps: float,
-               cfg: BodyPathConfig, check: bool = True) -> tuple[Tensor, Tensor, float, dict]:
+               cfg: BodyPathConfig, check: bool = True, base_source: str = "stance-foot"
+               ) -> tuple[Tensor, Tensor, float, dict]:
     """Person path and metric camera centres in the SLAM world (see `fit.body_path`); `check` runs the
-    consistency check (not for a static camera, whose zero translation is known to be right)."""
+    consistency check (not for a static camera, whose zero translation is known to be right). `stance_scale` is
+    the scale from `base_source`: the stance foot, or 1 for a translation the front-end made metric ("floor")."""
     to_np = lambda x: x.numpy()  # noqa: E731
     rel_M = to_np((M @ a[..., None])[..., 0])
     C_M = to_np((M @ C[..., None])[..., 0])
@@ -268,7 +272,7 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
         body_speed = mean_speed(np.cumsum(v / fps, axis=0), fps, cfg.scale_window_s)
         stance_speed = mean_speed(rel_M + stance_scale * C_M, fps, cfg.scale_window_s)
         if body_speed > cfg.check_speed_ms and stance_speed < cfg.walk_in_place_ratio * body_speed:
-            notes.append(f"under the stance-foot SLAM scale ({stance_scale:.3g}) the person would move at "
+            notes.append(f"under the {base_source} SLAM scale ({stance_scale:.3g}) the person would move at "
                          f"{stance_speed:.2f} m/s while the body says {body_speed:.2f} m/s: the scale comes from the "
                          f"body instead ({s_body:.3g})")
         else:
@@ -280,7 +284,7 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
     cam = camera_from_person(path, rel_M, s * C_M, w, fps, cfg)
     back = lambda x: (M.T @ torch.from_numpy(x)[..., None])[..., 0]  # noqa: E731
     untrusted = float((w < 0.5).mean())
-    info: dict = {"scale_source": "stance-foot" if s_body is None else "body",
+    info: dict = {"scale_source": base_source if s_body is None else "body",
                   "path_source": "body" if untrusted > 0.99 else "fused", "cam_trust": torch.from_numpy(w),
                   "heading_offset": yaw, "warnings": notes}
     inconsistent = float((checked < 0.5).mean())

@@ -28,7 +28,7 @@ PER_FRAME_ITEMS = {"keypoints": NUM_COCO * 3, "init_local_rotmats": NUM_JOINTS *
                    "cam_R": 9, "cam_t": 3, "cam_intrinsics": 4, "init_root_cam": 3, "bbox": 4, "cam_trust": 1}
 """Numbers per frame in each (T, ...) array of docs/bundle.md: a bundle's size is bounded by its frame count."""
 SINGLE_KEYS = ("format_version", "fps", "image_size", "body_shape", "height_m", "init_rest_pose", "cam_static",
-               "track_id", "source")
+               "cam_t_metric", "track_id", "source")
 """The arrays of docs/bundle.md that do not grow with T."""
 
 
@@ -56,6 +56,9 @@ class TrackBundle:
     cam_static: bool = False
     """The camera did not translate (a tripod, perhaps panning a little): the fit keeps every camera centre where
     the input put it and refines only rotation and focal length."""
+    cam_t_metric: bool = False
+    """`cam_t` is in metres (the front-end measured its scale from the floor, `video.ground`): the fit takes it
+    as it is instead of estimating a monocular-SLAM scale."""
     source: str = ""
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -78,8 +81,9 @@ class TrackBundle:
         if self.height_m is not None:
             out["height_m"] = np.float64(self.height_m)
         out["init_rest_pose"] = np.str_(self.init_rest_pose)
-        if self.cam_static:
-            out["cam_static"] = np.bool_(True)
+        for flag in ("cam_static", "cam_t_metric"):
+            if getattr(self, flag):
+                out[flag] = np.bool_(True)
         return out
 
 
@@ -256,12 +260,13 @@ def _optional_fields(arrays: Mapping[str, np.ndarray], T: int, problems: list[st
         if w is not None and (w.shape != (T,) or not np.isfinite(w).all() or (w < 0).any() or (w > 1).any()):
             problems.append(f"'cam_trust' must be (T,) = ({T},) values in [0, 1], got shape {w.shape}")
         out["cam_trust"] = w
-    if "cam_static" in arrays:
-        flag = np.asarray(arrays["cam_static"])
-        if flag.shape != () or flag.dtype.kind not in "biu":
-            problems.append(f"'cam_static' must be a single boolean, got dtype {flag.dtype} shape {flag.shape}")
-        else:
-            out["cam_static"] = bool(flag)
+    for name in ("cam_static", "cam_t_metric"):
+        if name in arrays:
+            flag = np.asarray(arrays[name])
+            if flag.shape != () or flag.dtype.kind not in "biu":
+                problems.append(f"'{name}' must be a single boolean, got dtype {flag.dtype} shape {flag.shape}")
+            else:
+                out[name] = bool(flag)
     for name, spec in (("init_root_cam", (T, 3)), ("bbox", (T, 4))):
         if name in arrays:
             a = _as_float(name, arrays, problems)

@@ -20,6 +20,7 @@ import numpy as np
 
 from diffopt_core.errors import ConfigError
 from diffopt_core.geometry.arrays import kabsch_rotations, pixels_to_rays, rays_to_pixels
+from diffopt_core.video.ground import GroundConfig, fit_ground_plane
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,8 @@ class OdometryConfig:
     """A camera that is not static but turns less than this and (almost) never translates is 'near-static'."""
     seed: int = 0
     """RANSAC sampling seed (results are deterministic)."""
+    ground: GroundConfig = GroundConfig()
+    """The floor plane seen between keyframe and frame, which gives the translation a metric scale."""
 
 
 @dataclass
@@ -83,6 +86,11 @@ class CameraTrack:
     num_keyframes: int
     motion: str = "moving"
     """'static' (identity used), 'near-static' (small reframing, estimate kept) or 'moving'."""
+    keyframe: np.ndarray | None = None
+    """(T,) int: the frame each pose was measured against (its keyframe; 0 for frame 0)."""
+    ground_m: np.ndarray | None = None
+    """(T, 3) the floor plane n / h in that keyframe's camera, in the units of the frame's translation from it
+    (`video.ground`); NaN where no floor was seen or the frame did not translate."""
 
     def translation_trust(self, fps: float, window_s: float = 1.0, min_tracks: int = 40) -> np.ndarray:
         """(T,) how far each frame's translation can be trusted, 0..1.
@@ -170,6 +178,10 @@ class VisualOdometry:
         self.K = np.array(K_full, dtype=np.float64)
         self.K[:2] /= self.scale
         self._rng = np.random.default_rng(config.seed)
+        self._ground_rng = np.random.default_rng(config.seed + 1)
+        self._kf_index = 0
+        self.keyframe_of: list[int] = []
+        self.ground_m: list[np.ndarray] = []
         self._prev: np.ndarray | None = None
         self._kf_pts = self._cur = np.zeros((0, 2), np.float32)
         self._kf_R, self._kf_t = np.eye(3), np.zeros(3)
@@ -191,6 +203,7 @@ class VisualOdometry:
         self._cur = self._kf_pts.copy()
         self._kf_count = max(1, len(self._kf_pts))
         self._kf_R, self._kf_t = R, t
+        self._kf_index = max(len(self.R) - 1, 0)
         self.keyframes += 1
 
     def _track(self, gray: np.ndarray) -> np.ndarray:
@@ -212,6 +225,7 @@ class VisualOdometry:
             self._record(np.eye(3), np.zeros(3), 0.0, 0.0, len(self._cur), False)
             return
         flow, parallax, translating = 0.0, 0.0, False
+        ground = np.full(3, np.nan)
         if len(self._cur) >= 8:
             nxt, ok = self._track(gray)
             ok &= ~_inside(nxt, box, 0.0)
@@ -221,11 +235,16 @@ class VisualOdometry:
             R_rel, t_rel, parallax, translating = relative_pose(self._kf_pts.astype(np.float64),
                                                                 self._cur.astype(np.float64), self.K, self.config, self._rng)
             self._last_rel = (R_rel, t_rel)
+            if translating:
+                m = fit_ground_plane(self._kf_pts.astype(np.float64), self._cur.astype(np.float64), self.K, R_rel,
+                                     t_rel, gray.shape[0], self.config.ground, self._ground_rng)
+                ground = ground if m is None else m
         else:
             R_rel, t_rel = self._last_rel
         R = R_rel @ self._kf_R
         t = R_rel @ self._kf_t + t_rel
         self._record(R, t, flow, parallax, len(self._cur), translating)
+        self.keyframe_of[-1], self.ground_m[-1] = self._kf_index, ground
         if len(self._cur) < max(self.config.min_tracks, self.config.keep_fraction * self._kf_count):
             self._new_keyframe(gray, box, R, t)
         self._prev = gray
@@ -237,6 +256,8 @@ class VisualOdometry:
         self.parallax.append(parallax)
         self.tracks.append(n)
         self.translating.append(translating)
+        self.keyframe_of.append(0)
+        self.ground_m.append(np.full(3, np.nan))
 
     def finish(self) -> CameraTrack:
         """The trajectory, set to identity when the camera looks static."""
@@ -253,5 +274,9 @@ class VisualOdometry:
             motion = "near-static"
         else:
             motion = "moving"
+        ground = np.stack(self.ground_m)
+        if static:
+            ground[:] = np.nan
         return CameraTrack(R, t, bool(static), max_rot, np.asarray(self.flow), parallax,
-                           np.asarray(self.tracks), translating, self.keyframes, motion)
+                           np.asarray(self.tracks), translating, self.keyframes, motion,
+                           np.asarray(self.keyframe_of, dtype=np.int64), ground)

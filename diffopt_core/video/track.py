@@ -21,6 +21,7 @@ from diffopt_core.errors import VideoError
 from diffopt_core.geometry.arrays import fill_gaps
 from diffopt_core.io.bundle import TrackBundle, validate_bundle_arrays
 from diffopt_core.video.decode import DecodeConfig, VideoInfo, expected_frames, iter_frames, output_fps, probe_video
+from diffopt_core.video.ground import floor_scales, metric_camera_path
 from diffopt_core.video.gravity import GravityConfig, align_cameras, estimate_up, world_from_up
 from diffopt_core.video.keypoints import MP_INDEX, LandmarkTrack, PoseConfig, PoseEstimator, mediapipe_to_coco17, track_bboxes
 from diffopt_core.video.odometry import CameraTrack, OdometryConfig, VisualOdometry
@@ -65,6 +66,8 @@ class TrackResult:
     """Wall time per step: decode, pose, odometry, skeleton."""
     previews: list[tuple[int, np.ndarray, float, np.ndarray]] = field(default_factory=list)
     """(frame index, downscaled BGR image, scale, (17, 3) keypoints) for the contact sheet."""
+    camera_scale: dict = field(default_factory=dict)
+    """How the translation got its metric scale: source "floor" (`video.ground`) or "none", frames measured."""
 
     def summary(self) -> dict:
         """JSON-able numbers describing the track."""
@@ -81,6 +84,7 @@ class TrackResult:
             "camera_translating_share": float(self.camera.translating.mean()),
             "median_flow_px": float(np.median(self.camera.flow_px[1:])) if T > 1 else 0.0,
             "keyframes": self.camera.num_keyframes, "up_source": self.up_source,
+            "camera_scale": self.camera_scale,
             "timings_s": self.timings_s,
         }
 
@@ -168,8 +172,10 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
         pelvis[present] = landmarks_to_canonical_joints(world_cam[present], rest)[:, 0]
         pelvis = fill_missing(pelvis, present)
         root_cam = fill_gaps(trans, valid) + pelvis
+    t_metric, scale_info = _metric_translation(cam, world_cam, trans, fps, config)
     up, up_source = estimate_up(world_cam, present, cam.R_cam_from_world, fps, config.gravity)
-    cam_R, cam_t = align_cameras(cam.R_cam_from_world, cam.t_cam_from_world, world_from_up(up))
+    cam_R, cam_t = align_cameras(cam.R_cam_from_world, cam.t_cam_from_world if t_metric is None else t_metric,
+                                 world_from_up(up))
     keypoints = mediapipe_to_coco17(lms.image)
     keypoints[~present] = np.array([np.nan, np.nan, 0.0])
     bbox = track_bboxes(lms.image, present, info.image_size)
@@ -183,9 +189,30 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
                                 f"KLT odometry{f' ({cam.motion} camera)' if cam.motion != 'moving' else ''}, up from {up_source}")}
     if root_cam is not None:
         arrays["init_root_cam"] = root_cam
+    if t_metric is not None:
+        arrays["cam_t_metric"] = np.bool_(True)
     bundle = validate_bundle_arrays(arrays, source=Path(path).name)
     previews = [(i, img, s, keypoints[i]) for i, img, s in kept]
-    return TrackResult(bundle, info, lms, cam, up, up_source, timings, previews)
+    return TrackResult(bundle, info, lms, cam, up, up_source, timings, previews, scale_info)
+
+
+SOLES = ("left_heel", "right_heel", "left_foot_index", "right_foot_index")
+
+
+def _metric_translation(cam: CameraTrack, world_cam: np.ndarray, trans: np.ndarray, fps: float,
+                        config: TrackConfig) -> tuple[np.ndarray | None, dict]:
+    """The odometry's translation in metres from the floor under the person (`video.ground`), or None."""
+    if cam.static or cam.keyframe is None or not cam.translating.any():
+        return None, {"source": "none", "frames_measured": 0}
+    soles = world_cam[:, [MP_INDEX[n] for n in SOLES]] + trans[:, None]
+    scales = floor_scales(cam.R_cam_from_world, cam.t_cam_from_world, cam.keyframe, cam.ground_m, soles)
+    ground = config.odometry.ground
+    found = metric_camera_path(cam.R_cam_from_world, cam.t_cam_from_world, cam.keyframe, scales, ground,
+                               ground.smoothing_s * fps)
+    if found is None:
+        return None, {"source": "none", "frames_measured": int(np.isfinite(scales).sum())}
+    t_metric, info = found
+    return t_metric, {"source": "floor", **info}
 
 
 def track_config(config: TrackConfig | None = None, *, fps: float | None = None, trim_start_s: float | None = None,
