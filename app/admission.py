@@ -21,9 +21,12 @@ from app.problems import Conflict, IdempotencyMismatch, InvalidInput, TooManyJob
 from app.schemas import JobOptions
 from app.settings import ApiSettings
 from service.db.models import ApiKey, IdempotencyRecord, Job, utcnow
+from service.webhooks import CallbackRefused, allowed_entry
 
 OPTION_NAMES = tuple(JobOptions.model_fields)
 LIST_OPTIONS = ("exports",)
+CALLBACK_FIELD = "callback_url"
+"""A form field beside the options: where the job's webhook goes (not a pipeline option)."""
 
 
 def check_body_model(name: str, settings: ApiSettings) -> None:
@@ -34,8 +37,24 @@ def check_body_model(name: str, settings: ApiSettings) -> None:
                             errors=[{"loc": ["body", "body_model"], "msg": "unknown body model"}])
 
 
+def parse_callback(fields: dict[str, list[str]], settings: ApiSettings) -> str | None:
+    """The job's `callback_url` form field, or None; 422 naming the field and the allowlist rule it breaks."""
+    raw = [v.strip() for v in fields.get(CALLBACK_FIELD, []) if v.strip()]
+    if not raw:
+        return None
+    try:
+        if len(raw) > 1:
+            raise CallbackRefused(f"callback_url given {len(raw)} times")
+        allowed_entry(raw[0], settings)
+    except CallbackRefused as exc:
+        raise Unprocessable(str(exc), errors=[{"loc": ["body", CALLBACK_FIELD], "msg": str(exc)}],
+                            allowed_hosts=list(settings.webhook_allowed_hosts)) from None
+    return raw[0]
+
+
 def parse_options(fields: dict[str, list[str]]) -> JobOptions:
     """Options from form fields and/or one JSON field `options`; unknown names and bad values: 422."""
+    fields = {k: v for k, v in fields.items() if k != CALLBACK_FIELD}
     unknown = sorted(set(fields) - set(OPTION_NAMES) - {"options"})
     if unknown:
         raise Unprocessable(f"unknown option(s): {', '.join(unknown)}; accepted: {', '.join(OPTION_NAMES)}",
@@ -135,10 +154,11 @@ def check_not_empty(size: int, has_file: bool) -> None:
 
 
 def new_job(owner: ApiKey, options: JobOptions, kind: str, name: str, size: int, sha256: str, key: str,
-            info: dict[str, Any], job_id: str) -> Job:
+            info: dict[str, Any], job_id: str, callback_url: str | None = None) -> Job:
     return Job(id=job_id, owner_id=owner.id, status="queued", progress=0.0, attempts=0, options=options.model_dump(),
                input_kind=kind, input_name=name, input_size=size, input_sha256=sha256, input_key=key,
-               input_info=info, frames=info.get("frames"), created_at=utcnow())
+               input_info=info, frames=info.get("frames"), created_at=utcnow(), callback_url=callback_url,
+               webhook_state="pending" if callback_url else None)
 
 
 def finish_idempotency(session: Session, owner: ApiKey, key: str, digest: str, status: int,

@@ -12,7 +12,8 @@ from sqlalchemy import and_, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.problems import NotFound, Unprocessable
-from app.schemas import ArtifactRead, InputRead, JobError, JobOptions, JobRead
+from app.schemas import (ArtifactRead, InputRead, JobError, JobOptions, JobRead, WebhookDeliveryRead,
+                         WebhookRead)
 from service.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, utcnow
 
 
@@ -41,8 +42,17 @@ def to_read(session: Session, job: Job, with_position: bool = True) -> JobRead:
         input=InputRead(kind=job.input_kind, name=job.input_name, size=job.input_size, sha256=job.input_sha256,
                         info=job.input_info),
         error=error, created_at=job.created_at, started_at=job.started_at, finished_at=job.finished_at,
-        links={"self": job_url(job.id), "artifacts": job_url(job.id) + "/artifacts",
+        webhook=webhook_read(job), links={"self": job_url(job.id), "artifacts": job_url(job.id) + "/artifacts",
                "cancel": job_url(job.id) + "/cancel"})
+
+
+def webhook_read(job: Job) -> WebhookRead | None:
+    if not job.callback_url:
+        return None
+    deliveries = [WebhookDeliveryRead(attempt=d.attempt, event=d.event, at=d.attempted_at, status_code=d.status_code,
+                                      error=d.error, duration_ms=d.duration_ms) for d in job.webhook_deliveries]
+    return WebhookRead(url=job.callback_url, state=job.webhook_state or "pending", deliveries=deliveries,
+                       next_attempt_at=job.webhook_next_at if job.webhook_state == "pending" else None)
 
 
 def get_owned(session: Session, owner: ApiKey, job_id: str) -> Job:

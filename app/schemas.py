@@ -84,6 +84,27 @@ class JobError(BaseModel):
     message: str
 
 
+class WebhookDeliveryRead(BaseModel):
+    """One delivery attempt: the receiver's HTTP status, or the error (timeout, refused connection...)."""
+
+    attempt: int
+    event: str
+    at: dt.datetime
+    status_code: int | None
+    error: str | None
+    duration_ms: float
+
+
+class WebhookRead(BaseModel):
+    """The job's webhook: `pending` until a delivery gets a 2xx (`delivered`) or the attempts run out (`failed`);
+    `next_attempt_at` while one is due."""
+
+    url: str
+    state: Literal["pending", "delivered", "failed"]
+    next_attempt_at: dt.datetime | None
+    deliveries: list[WebhookDeliveryRead]
+
+
 class JobRead(BaseModel):
     """One job. `queue_position` counts queued jobs ahead (0 = next), null unless queued."""
 
@@ -102,6 +123,7 @@ class JobRead(BaseModel):
     created_at: dt.datetime
     started_at: dt.datetime | None
     finished_at: dt.datetime | None
+    webhook: WebhookRead | None = None
     links: dict[str, str]
 
 

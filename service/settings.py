@@ -60,6 +60,20 @@ class ServiceSettings(BaseSettings):
     """Hard time limit; the worker process running the job is killed."""
     idempotency_ttl_s: float = 24 * 3600.0
     """How long an Idempotency-Key answer is replayed."""
+    webhook_allowed_hosts: tuple[str, ...] = ()
+    """Hosts a job's `callback_url` may name: `hooks.lab-a.org` (that host), `*.lab-a.org` (its subdomains) or
+    `127.0.0.1:9000` (that host and port); empty = no webhooks (a callback_url is refused). No other host is ever
+    called (no open SSRF)."""
+    webhook_secret: str | None = None
+    """HMAC-SHA256 key of the `X-DiffOpt-Signature` header; needed (32 characters or more) once hosts are allowed."""
+    webhook_max_attempts: int = Field(6, ge=1, le=20)
+    """Deliveries tried per job before its webhook is marked failed."""
+    webhook_backoff_s: float = Field(10.0, gt=0)
+    """Wait after the first failed delivery; it doubles after each further one."""
+    webhook_backoff_max_s: float = Field(3600.0, gt=0)
+    """The longest wait between two deliveries."""
+    webhook_timeout_s: float = Field(10.0, gt=0)
+    """Time the receiver has to answer one delivery."""
 
     @model_validator(mode="after")
     def _check_service(self) -> ServiceSettings:
@@ -69,6 +83,9 @@ class ServiceSettings(BaseSettings):
             for name, url in (("DATABASE_URL", self.database_url), ("BROKER_URL", self.broker_url)):
                 if not url or "sqlite" in url:
                     raise ValueError(f"{name} must name a server database/broker in production, got {url!r}")
+        if self.webhook_allowed_hosts and len(self.webhook_secret or "") < 32:
+            raise ValueError("webhook_allowed_hosts needs DIFFOPT_WEBHOOK_SECRET of 32 characters or more (the "
+                             "receivers check the HMAC signature with it)")
         if self.upload_backend == "s3" and not self.s3_bucket:
             raise ValueError("upload_backend=s3 needs DIFFOPT_S3_BUCKET")
         return self

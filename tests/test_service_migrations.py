@@ -16,7 +16,7 @@ from alembic import command
 from conftest import REPO_ROOT
 from service.db.session import alembic_config, current_revision, head_revision
 
-TABLES = {"api_keys", "jobs", "artifacts", "artifact_blobs", "idempotency_records"}
+TABLES = {"api_keys", "jobs", "artifacts", "artifact_blobs", "idempotency_records", "webhook_deliveries"}
 
 
 def alembic(url: str, *args: str) -> subprocess.CompletedProcess:

@@ -27,6 +27,8 @@ class WorkerSettings(ServiceSettings):
     """A running job whose heartbeat is older than this is considered lost by the reaper."""
     reaper_interval_s: float = 30.0
     """How often each worker looks for lost jobs and expired uploads."""
+    webhook_poll_s: float = 2.0
+    """How often each worker looks for webhooks due (of ended jobs, or retries whose back-off has passed)."""
     torch_threads: int = DEFAULT_THREADS
     """Torch intra-op threads per job (the worker's CPU share)."""
     worker_max_tasks_per_child: int = 20

@@ -56,6 +56,9 @@ UPLOAD_BODY = {
                             "example": "npz,glb,bvh"},
                 "foot_lock": {"type": "string", "enum": list(FOOT_LOCK_MODES), "default": SPEC.foot_lock,
                               "description": "foot contacts from the body odometer in the fit"},
+                "callback_url": {"type": "string", "format": "uri", "maxLength": 2048,
+                                 "description": "http(s) URL on a host of the server's webhook_allowed_hosts: "
+                                                "POSTed a signed JSON body when the job ends (docs/service.md)"},
                 "options": {"type": "string", "description": "the same options as one JSON object",
                             "example": '{"preset": "fast", "exports": ["npz", "glb"]}'},
             }},
@@ -94,6 +97,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
             headers = {"Location": job_url(record.job_id), "Idempotent-Replayed": "true"}
             return JSONResponse(record.response_body, status_code=record.response_status, headers=headers)
         options = admission.parse_options(upload.fields)
+        callback_url = admission.parse_callback(upload.fields, settings)
         admission.check_body_model(options.body_model, settings)
         admission.check_not_empty(upload.size, upload.path is not None)
         kind = kind_of_head(upload.head)
@@ -106,7 +110,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
         await run_in_threadpool(store.put, upload.path, key)
         upload.path, stored = None, key
         body = await run_in_threadpool(_insert, session, owner, settings, options, kind, upload, key, info,
-                                       job_id, idem_key, digest)
+                                       job_id, idem_key, digest, callback_url)
     except BaseException as exc:
         if upload is not None:
             upload.discard()
@@ -143,13 +147,14 @@ def _active_count(session: Session, owner: ApiKey) -> int:
 
 
 def _insert(session: Session, owner: ApiKey, settings: ApiSettings, options: JobOptions, kind: str,
-            upload: ReceivedUpload, key: str, info: dict, job_id: str, idem_key: str | None, digest: str) -> dict:
+            upload: ReceivedUpload, key: str, info: dict, job_id: str, idem_key: str | None, digest: str,
+            callback_url: str | None) -> dict:
     """The quota check and the insert in one transaction, under the key's row lock (atomic on both engines)."""
     try:
         lock_owner(session, owner)
         admission.check_quota(session, owner, settings, active_count(session, owner))
         job = admission.new_job(owner, options, kind, upload.filename, upload.size, upload.sha256, key, info,
-                                job_id)
+                                job_id, callback_url)
         session.add(job)
         session.flush()
         body = to_read(session, job).model_dump(mode="json")

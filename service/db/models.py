@@ -78,6 +78,7 @@ class Job(Base):
     __table_args__ = (
         Index("ix_jobs_owner_created", "owner_id", "created_at", "id"),
         Index("ix_jobs_status_created", "status", "created_at"),
+        Index("ix_jobs_webhook_due", "webhook_state", "webhook_next_at"),
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_job_id)
@@ -103,10 +104,32 @@ class Job(Base):
     started_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime())
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime())
     heartbeat_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime())
+    callback_url: Mapped[str | None] = mapped_column(String(2048))
+    webhook_state: Mapped[str | None] = mapped_column(String(16))  # pending | delivered | failed; None: no webhook
+    webhook_next_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime())
 
     artifacts: Mapped[list[Artifact]] = relationship(
         back_populates="job", cascade="all, delete-orphan", order_by="Artifact.name"
     )
+    webhook_deliveries: Mapped[list[WebhookDelivery]] = relationship(
+        cascade="all, delete-orphan", order_by="WebhookDelivery.attempt"
+    )
+
+
+class WebhookDelivery(Base):
+    """One attempt to deliver a job's webhook: when, and the receiver's status code or the error."""
+
+    __tablename__ = "webhook_deliveries"
+    __table_args__ = (UniqueConstraint("job_id", "attempt", name="uq_webhook_deliveries_job_attempt"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"))
+    attempt: Mapped[int] = mapped_column(Integer)
+    event: Mapped[str] = mapped_column(String(32))
+    attempted_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    status_code: Mapped[int | None] = mapped_column(Integer)
+    error: Mapped[str | None] = mapped_column(Text)
+    duration_ms: Mapped[float] = mapped_column(Float, default=0.0)
 
 
 class ArtifactBlob(Base):
