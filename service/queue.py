@@ -1,8 +1,10 @@
 """The queue: Celery settings shared by the API's minimal client and the worker, and the client that sends a job by
 task name (no torch, no task code here; the worker adds its own `worker_*` settings).
 
-Long CPU jobs: acks late + reject on worker lost (the database counts attempts), prefetch 1, and a Redis
-visibility timeout above the hard time limit so an unacked running job is not handed to a second worker.
+Long CPU jobs: acks late (the database counts attempts), prefetch 1, and a Redis visibility timeout above the hard
+time limit so an unacked running job is not handed to a second worker. A message only wakes a worker: the worker
+claims the oldest queued job of the jobs table, whichever job the message names, and a job that lost its worker is
+re-sent by the worker's recovery alone (worker.reaper), not also by Celery (`task_reject_on_worker_lost` off).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Any
 
 from celery import Celery
 
+import service.broker  # noqa: F401  # the embedded broker deletes consumed messages
 from service.settings import ServiceSettings
 
 TASK_NAME = "diffopt.run_job"
@@ -37,7 +40,7 @@ def queue_conf(settings: ServiceSettings) -> dict[str, Any]:
         "accept_content": ["json"],
         "task_ignore_result": True,
         "task_acks_late": True,
-        "task_reject_on_worker_lost": True,
+        "task_reject_on_worker_lost": False,  # the recovery re-sends a lost job once (worker.reaper)
         "task_acks_on_failure_or_timeout": True,
         "task_soft_time_limit": settings.soft_time_limit_s,
         "task_time_limit": settings.hard_time_limit_s,
@@ -54,6 +57,12 @@ def _client(settings: ServiceSettings) -> Celery:
 def send_job(settings: ServiceSettings, job_id: str) -> None:
     """Enqueue one job by task name; the only argument is the job id (the row is the truth)."""
     _client(settings).send_task(TASK_NAME, args=[job_id], queue=settings.task_queue)
+
+
+def queue_size(settings: ServiceSettings) -> int:
+    """Messages waiting in the job queue (not those a worker holds)."""
+    with _client(settings).connection_for_write() as conn:
+        return conn.default_channel.queue_declare(settings.task_queue, durable=True, auto_delete=False).message_count
 
 
 def ping_broker(settings: ServiceSettings, timeout_s: float = 2.0) -> None:

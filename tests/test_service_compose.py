@@ -83,7 +83,8 @@ def test_commands_resolve_to_real_entry_points() -> None:
 
     assert worker[worker.index("--queues") + 1] == WorkerSettings().task_queue
     conf = celery_app.conf
-    assert conf.task_acks_late and conf.task_reject_on_worker_lost and conf.worker_prefetch_multiplier == 1
+    # acks late, and a lost job is re-sent by the worker's recovery alone (worker.reaper), not also by Celery
+    assert conf.task_acks_late and not conf.task_reject_on_worker_lost and conf.worker_prefetch_multiplier == 1
     migrate = SERVICES["migrate"]["command"]
     assert migrate == ["alembic", "upgrade", "head"] and shutil.which("alembic", path=str(bindir))
 

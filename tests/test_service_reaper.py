@@ -118,3 +118,49 @@ def test_orphaned_upload_files_are_removed_after_the_grace_period(tmp_path: Path
     assert remove_orphan_uploads(settings, now=time.time() + 3600, batch=1) == 1  # later; one key per batch
     assert store.exists(owned) and not store.exists(orphan_young)
     assert status(sqlite_url, job_id).status == "queued"
+
+
+def test_a_job_that_lost_its_worker_runs_before_the_jobs_queued_after_it(tmp_path: Path, sqlite_url: str) -> None:
+    """A message only wakes a worker; the worker claims the oldest queued job, so a re-queued job keeps its place."""
+    settings = service_settings(tmp_path, sqlite_url, max_attempts=3)
+    early = utcnow() - dt.timedelta(minutes=10)
+    lost = add_job(sqlite_url, status="running", attempts=1, worker_host=jobstate.HOST, worker_pid=2**22 + 7,
+                   created_at=early, heartbeat_at=utcnow())
+    later = [add_job(sqlite_url, created_at=early + dt.timedelta(minutes=m)) for m in (1, 2)]
+    assert reap_once(settings)["requeued"] == 1
+    with session_scope(sqlite_url) as s:
+        order = [jobstate.claim_next(s, settings).job_id for _ in range(3)]
+        assert jobstate.claim_next(s, settings) is None
+    assert order == [lost, *later]
+    assert status(sqlite_url, lost).attempts == 2
+
+
+def test_a_lost_job_is_sent_once_and_consumed_messages_leave_the_broker(tmp_path: Path, sqlite_url: str) -> None:
+    from sqlalchemy import create_engine, text
+
+    from service.queue import queue_size, send_job
+    from worker.reaper import recover_lost
+
+    settings = service_settings(tmp_path, sqlite_url, max_attempts=3)
+    queued = add_job(sqlite_url)
+    send_job(settings, queued)
+    lost = add_job(sqlite_url, status="running", attempts=1, worker_host=jobstate.HOST, worker_pid=2**22 + 7)
+    counts = recover_lost(settings)
+    assert counts == {"requeued": 1, "failed": 0, "woken": 1} and queue_size(settings) == 2
+    assert recover_lost(settings) == {"requeued": 0, "failed": 0, "woken": 0}  # a second pass sends nothing more
+    assert reap_once(settings)["woken"] == 0 and queue_size(settings) == 2
+    with Connection(settings.resolved_broker_url) as conn:
+        queue = conn.SimpleQueue(settings.task_queue)
+        names = []
+        for _ in range(2):
+            message = queue.get(timeout=5)
+            names.append(message.payload[0][0])
+            message.ack()
+        queue.close()
+    assert names == [queued, lost]
+    engine = create_engine(settings.resolved_broker_url.removeprefix("sqla+"))
+    with engine.connect() as c:  # consumed messages are deleted, not kept as invisible rows
+        assert c.execute(text("SELECT count(*) FROM kombu_message")).scalar() == 0
+    engine.dispose()
+    send_job(settings, lost)  # one of the two queued jobs has a message again (a shutdown put it back): one more
+    assert recover_lost(settings)["woken"] == 1 and queue_size(settings) == 2

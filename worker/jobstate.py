@@ -85,6 +85,23 @@ def claim(session: Session, job_id: str, settings: WorkerSettings) -> Claim | No
     return Claim(job_id, attempt, job.input_key or "", dict(job.options))
 
 
+def claim_next(session: Session, settings: WorkerSettings, batch: int = 8, rounds: int = 64) -> Claim | None:
+    """Claim the oldest queued job: a message only wakes a worker, the jobs table orders the work, so a job that
+    lost its worker and was re-queued runs before the jobs submitted after it (on every broker). Every claim that
+    fails ends its job or lost a race to another worker, so each round sees other rows; `rounds` only bounds it."""
+    for _ in range(rounds):
+        ids = list(session.scalars(select(Job.id).where(Job.status == "queued")
+                                   .order_by(Job.created_at, Job.id).limit(batch)))
+        session.rollback()
+        if not ids:
+            return None
+        for job_id in ids:  # another worker may win one, or it was canceled or used up: try the next
+            got = claim(session, job_id, settings)
+            if got is not None:
+                return got
+    return None
+
+
 def _mine(job_id: str):  # noqa: ANN202
     return (Job.id == job_id, Job.status == "running", Job.worker_host == HOST, Job.worker_pid == os.getpid())
 

@@ -9,13 +9,14 @@ import itertools
 import logging
 import threading
 import time
+from collections.abc import Sequence
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from service.db.models import FINAL_STATUSES, Job, utcnow
 from service.db.retention import purge_idempotency
 from service.db.session import session_scope
-from service.queue import send_job
+from service.queue import queue_size, send_job
 from service.storage import make_upload_store, remove_stale_staging
 from worker.jobstate import end_job, is_lost, lost_message
 from worker.settings import WorkerSettings
@@ -24,23 +25,8 @@ log = logging.getLogger("diffopt.reaper")
 
 
 def reap_once(settings: WorkerSettings) -> dict[str, int]:
-    """One pass; returns counts of requeued, failed and purged items."""
-    counts = {"requeued": 0, "failed": 0, "inputs_removed": 0, "orphans_removed": 0, "idempotency_purged": 0}
-    resend: list[str] = []
-    with session_scope(settings.resolved_database_url) as s:
-        for job in s.scalars(select(Job).where(Job.status == "running").with_for_update(skip_locked=True)):
-            if not is_lost(job, settings):
-                continue
-            if job.attempts >= settings.max_attempts:
-                end_job(s, job, "failed", "worker_lost", lost_message(job.attempts, settings.max_attempts))
-                counts["failed"] += 1
-            else:
-                job.status, job.stage, job.worker_pid = "queued", "requeued", None
-                resend.append(job.id)
-                counts["requeued"] += 1
-    for job_id in resend:
-        log.warning("job %s lost its worker; re-queued", job_id)
-        send_job(settings, job_id)
+    """One pass; returns counts of requeued, failed, woken and purged items."""
+    counts = {**recover_lost(settings), "inputs_removed": 0, "orphans_removed": 0, "idempotency_purged": 0}
     counts["inputs_removed"] = remove_ended_inputs(settings)
     counts["orphans_removed"] = remove_orphan_uploads(settings, now=time.time())
     with session_scope(settings.resolved_database_url) as s:
@@ -48,6 +34,42 @@ def reap_once(settings: WorkerSettings) -> dict[str, int]:
     store = make_upload_store(settings)
     remove_stale_staging(store.staging_dir, older_than_s=6 * 3600, now=time.time())
     return counts
+
+
+def recover_lost(settings: WorkerSettings) -> dict[str, int]:
+    """Re-queue the running jobs whose worker is gone (fail those at the attempt cap), then wake workers for them.
+    The one path that re-sends a lost job: the reaper's passes and a worker whose pool process died call it."""
+    requeued, failed = [], 0
+    with session_scope(settings.resolved_database_url) as s:
+        for job in s.scalars(select(Job).where(Job.status == "running").with_for_update(skip_locked=True)):
+            if not is_lost(job, settings):
+                continue
+            if job.attempts >= settings.max_attempts:
+                end_job(s, job, "failed", "worker_lost", lost_message(job.attempts, settings.max_attempts))
+                failed += 1
+            else:  # created_at is kept: the job is again the oldest queued one, so it runs next
+                job.status, job.stage, job.worker_pid = "queued", "requeued", None
+                requeued.append(job.id)
+    for job_id in requeued:
+        log.warning("job %s lost its worker; re-queued", job_id)
+    return {"requeued": len(requeued), "failed": failed, "woken": wake_queued(settings, requeued)}
+
+
+def wake_queued(settings: WorkerSettings, first: Sequence[str] = ()) -> int:
+    """Send as many messages as there are queued jobs without one (a message only wakes a worker, which claims the
+    oldest queued job), naming `first` (just re-queued) before the oldest others. A message a worker lost with
+    its process, or that a shutdown put back, is counted where the broker still holds it, so a job is sent once."""
+    with session_scope(settings.resolved_database_url) as s:
+        queued = int(s.scalar(select(func.count()).select_from(Job).where(Job.status == "queued")) or 0)
+        missing = queued - queue_size(settings)
+        if missing <= 0:
+            return 0
+        others = s.scalars(select(Job.id).where(Job.status == "queued", Job.id.not_in(first))
+                           .order_by(Job.created_at, Job.id).limit(missing))
+        names = [*first, *others][:missing]
+    for job_id in names:
+        send_job(settings, job_id)
+    return len(names)
 
 
 def remove_ended_inputs(settings: WorkerSettings) -> int:
@@ -83,7 +105,7 @@ def reap_forever(settings: WorkerSettings, stop: threading.Event) -> None:
     while not stop.is_set():
         try:
             counts = reap_once(settings)
-            if counts["requeued"] or counts["failed"]:
+            if counts["requeued"] or counts["failed"] or counts["woken"]:
                 log.warning("reaper: %s", counts)
         except Exception:
             log.exception("reaper pass failed; retrying in %.0f s", settings.reaper_interval_s)

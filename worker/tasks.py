@@ -81,15 +81,15 @@ def run_job(self, job_id: str) -> str:  # noqa: ANN001
     settings = get_settings()
     session = get_sessionmaker(settings.resolved_database_url)()
     try:
-        claim = jobstate.claim(session, job_id, settings)
+        claim = jobstate.claim_next(session, settings)  # the oldest queued job; `job_id` only woke us
     finally:
         session.close()
     if claim is None:
-        log.info("job %s: nothing to do (ended, canceled, or running elsewhere)", job_id)
+        log.info("woken for job %s: no queued job left (ended, canceled, or taken by another worker)", job_id)
         return "skipped"
-    log.info("job %s: attempt %d", job_id, claim.attempt)
+    log.info("job %s: attempt %d (woken for %s)", claim.job_id, claim.attempt, job_id)
     outcome = execute(settings, claim)
-    log.info("job %s: %s", job_id, outcome)
+    log.info("job %s: %s", claim.job_id, outcome)
     return outcome
 
 
