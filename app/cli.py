@@ -32,8 +32,9 @@ def cli_settings(data_dir: str | None) -> ApiSettings:
 
 
 def worker_env(settings: ApiSettings) -> dict[str, str]:
-    """The environment of the worker `diffopt serve` starts: this process's, with the data folder it serves."""
-    return {**os.environ, "DIFFOPT_DATA_DIR": str(settings.data_dir)}
+    """The environment of the worker `diffopt serve` starts: this process's, with the data folder it serves and
+    this process as the parent it must not outlive (worker.lifeline)."""
+    return {**os.environ, "DIFFOPT_DATA_DIR": str(settings.data_dir), "DIFFOPT_PARENT_PID": str(os.getpid())}
 
 
 def _prepare_database(settings: ApiSettings) -> None:
@@ -92,6 +93,14 @@ def worker_command(concurrency: int, queue: str, loglevel: str = "INFO") -> list
             "--hostname", f"diffopt-{os.getpid()}@%h", "--without-gossip", "--without-mingle", "--without-heartbeat"]
 
 
+class Stop(BaseException):
+    """SIGTERM or SIGINT reached `diffopt serve` (uvicorn stops first, then re-raises the signal to us)."""
+
+
+def _raise_stop(signum: int, _frame: object) -> None:
+    raise Stop(signum)
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -102,23 +111,81 @@ def _serve(args: argparse.Namespace) -> int:
     settings = cli_settings(args.data_dir)
     _prepare_database(settings)
     app = create_app(settings)
+    for sig in (signal.SIGTERM, signal.SIGINT):  # uvicorn restores these after its graceful stop, then raises
+        signal.signal(sig, _raise_stop)
     worker = None
     if args.workers > 0:
-        worker = subprocess.Popen(worker_command(args.workers, settings.task_queue), env=worker_env(settings))
+        worker = start_worker(settings, args.workers)
     print(f"diffopt serve: API on http://{args.host}:{args.port} (docs at /docs), {args.workers} worker "
           f"process(es), database {make_url(settings.resolved_database_url).render_as_string(hide_password=True)}",
           file=sys.stderr, flush=True)
     try:
         uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level.lower())
+    except Stop:
+        pass
     finally:
-        if worker is not None and worker.poll() is None:
-            worker.send_signal(signal.SIGTERM)  # warm shutdown: unacked jobs go back to the queue
-            try:
-                worker.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                worker.kill()
-                worker.wait()
+        if worker is not None:
+            stop_worker(worker, settings, args.stop_grace)
     return 0
+
+
+def worker_pidfile(settings: ApiSettings) -> Path:
+    return settings.data_dir / "worker.pid"
+
+
+def start_worker(settings: ApiSettings, concurrency: int) -> subprocess.Popen:
+    """Start the worker in a process group of its own (a terminal's Ctrl-C reaches serve, which stops it), after
+    stopping a worker an earlier `diffopt serve` of this data folder left behind."""
+    stop_stale_worker(worker_pidfile(settings))
+    worker = subprocess.Popen(worker_command(concurrency, settings.task_queue), env=worker_env(settings),
+                              start_new_session=True)
+    worker_pidfile(settings).parent.mkdir(parents=True, exist_ok=True)
+    worker_pidfile(settings).write_text(f"{worker.pid}\n")
+    return worker
+
+
+def stop_stale_worker(pidfile: Path) -> None:
+    """Kill the process group of the worker named in `pidfile`, if that process is still a Celery worker."""
+    try:
+        pid = int(pidfile.read_text().split()[0])
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except (OSError, ValueError, IndexError):
+        return
+    if b"worker.celery_app" not in cmdline:
+        return  # the pid was reused by some other process: leave it alone
+    print(f"diffopt serve: stopping worker {pid} left by an earlier run", file=sys.stderr, flush=True)
+    _signal_group(pid, signal.SIGKILL)
+
+
+def _signal_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def stop_worker(worker: subprocess.Popen, settings: ApiSettings, grace_s: float) -> None:
+    """Warm shutdown (SIGTERM: the worker finishes its current job) for `grace_s`, then a cold one (SIGQUIT: the
+    job is interrupted and re-queued at the front), then SIGKILL of the worker's whole process group."""
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, _raise_stop)  # a second Ctrl-C or SIGTERM skips the waiting
+    try:
+        for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGQUIT, 10.0)):
+            if worker.poll() is not None:
+                break
+            worker.send_signal(sig)
+            try:
+                worker.wait(timeout=wait_s)
+            except subprocess.TimeoutExpired:
+                continue
+    except Stop:
+        pass
+    finally:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, signal.SIG_IGN)  # nothing may interrupt the last clean-up
+        _signal_group(worker.pid, signal.SIGKILL)  # pool processes left behind, if any
+        worker.wait()
+        worker_pidfile(settings).unlink(missing_ok=True)
 
 
 def register_serve(subparsers: argparse._SubParsersAction) -> None:
@@ -128,4 +195,6 @@ def register_serve(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (jobs at a time); 0 = API only")
     p.add_argument("--data-dir", help="data folder (database, broker, uploads); default: DIFFOPT_DATA_DIR")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    p.add_argument("--stop-grace", type=float, default=30.0,
+                   help="seconds a running job may take to finish when serve stops (then it is re-queued)")
     p.set_defaults(func=_serve)

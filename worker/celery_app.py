@@ -2,7 +2,9 @@
 
 Settings (service.queue plus the worker_* ones here): acks late + reject on worker lost, attempts counted in the database, prefetch 1,
 Redis visibility timeout above the hard time limit, soft < hard time limits, child recycling. Each worker main
-process runs the reaper (worker.reaper) at start-up and every `reaper_interval_s`.
+process runs the reaper (worker.reaper) at start-up and every `reaper_interval_s`, and the same recovery at once
+when one of its pool processes dies mid-job. A worker started by `diffopt serve` exits when serve does
+(worker.lifeline).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import os
 import threading
 
 from celery import Celery, signals
+from celery.exceptions import WorkerLostError
 
 from service.queue import queue_conf
 from worker.settings import WorkerSettings, get_settings
@@ -57,26 +60,55 @@ def _preload(**_: object) -> None:
         load_default_prior()
 
 
+@signals.worker_init.connect
+def _watch_parent(**_: object) -> None:
+    from worker.lifeline import expected_parent, watch_parent
+
+    parent = expected_parent()
+    if parent is not None:
+        watch_parent(parent)
+
+
 @signals.worker_process_init.connect
 def _limit_threads(**_: object) -> None:
-    from diffopt_core.runtime import set_threads
+    import signal
 
+    from diffopt_core.runtime import set_threads
+    from worker.lifeline import set_parent_death_signal
+
+    set_parent_death_signal(signal.SIGKILL)  # a pool process dies with the worker's main process
     set_threads(get_settings().torch_threads, inter_op=1)
 
 
+@signals.task_failure.connect
+def _recover_at_once(exception: BaseException | None = None, **_: object) -> None:
+    """A pool process died mid-job (SIGKILL, out of memory): re-queue its job now, not at the next reaper pass.
+    Celery itself does not re-send it (`task_reject_on_worker_lost` is off), so it is sent once."""
+    if not isinstance(exception, WorkerLostError):
+        return
+    from worker.reaper import recover_lost
+
+    try:
+        log.warning("a pool process died mid-job: %s", recover_lost(get_settings()))
+    except Exception:
+        log.exception("recovery after a lost pool process failed; the reaper retries")
+
+
 @signals.worker_ready.connect
-def _start_reaper(**_: object) -> None:
+def _start_threads(**_: object) -> None:
+    """The reaper and the webhook delivery, each a thread of the main process (the pool runs the jobs)."""
     from worker.reaper import reap_forever
+    from worker.webhooks import deliver_forever
 
     stop = threading.Event()
-    thread = threading.Thread(target=reap_forever, args=(get_settings(), stop), name="diffopt-reaper", daemon=True)
-    thread.start()
-    celery.conf.diffopt_reaper_stop = stop
-    log.info("reaper started in pid %d", os.getpid())
+    for name, loop in (("diffopt-reaper", reap_forever), ("diffopt-webhooks", deliver_forever)):
+        threading.Thread(target=loop, args=(get_settings(), stop), name=name, daemon=True).start()
+    celery.conf.diffopt_threads_stop = stop
+    log.info("reaper and webhook delivery started in pid %d", os.getpid())
 
 
 @signals.worker_shutdown.connect
-def _stop_reaper(**_: object) -> None:
-    stop = getattr(celery.conf, "diffopt_reaper_stop", None)
+def _stop_threads(**_: object) -> None:
+    stop = getattr(celery.conf, "diffopt_threads_stop", None)
     if stop is not None:
         stop.set()
