@@ -1,17 +1,21 @@
-"""Blender import check of the GLB and BVH exports (headless).
+"""Blender import check of the GLB, BVH and FBX exports (headless).
 
-    python benchmarks/blender_check.py --npz motion.npz [--out DIR] [--json result.json]
+    python benchmarks/blender_check.py [--npz motion.npz] [--out DIR] [--json result.json]
 
-Exports the motion as GLB and BVH (the project's writers), runs `blender -b --factory-startup --python` on this
-same file to import each one, and compares what Blender sees with the NPZ: the same number of frames, the
-pelvis travelling the same distance (path length and start-to-end displacement) within 1 cm, and the figure
-upright on every frame (Blender's +Z up: head above pelvis above both ankles). Exit status 0 when every check
-passes, 1 otherwise; the measurements are printed as JSON.
+Exports the motion as GLB and BVH (the project's writers) and as FBX (`diffopt_core.io.fbx`: the GLB through
+headless Blender), then runs `blender -b --factory-startup --python-exit-code 1 -P` on this same file, which
+imports each one with scripts/blender_import.py's `import_motion` (the file's frame rate, keys on integer frames,
+the scene range set to the clip) and reads the joints back on every frame. It compares what Blender sees with the
+NPZ: the frame count and scene range (1..T), the scene rate, every key within 1e-3 of an integer frame, the bones
+(the FBX's the same as the GLB's), the pelvis on every frame within 1 mm of the NPZ's (Blender's Z-up world:
+(x, -z, y) of the NPZ's +Y-up one), its path length and start-to-end displacement within 1 cm, and the figure
+upright on every frame (head above pelvis above both ankles). Exit status 0 when every check passes, 1 otherwise;
+the measurements are printed as JSON, with a short table of bones, frames and root path first.
 
 Without --npz it checks the real walk the tests use (Bandai mocap on the canonical body). The result also
 gives the file sizes: the GLB's fixed cost (mesh, skin) and its bytes per second of motion, and the BVH's.
 `--sizes-only` prints just those, without Blender.
-Inside Blender only the standard library and `bpy` are used.
+Inside Blender only the standard library, NumPy and `bpy` are used.
 """
 
 from __future__ import annotations
@@ -19,87 +23,53 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import runpy
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+REPO = Path(__file__).resolve().parents[1]
 TOLERANCE_M = 0.01
+ROOT_TOLERANCE_M = 0.001
+KEY_TOLERANCE_FRAMES = 1e-3
+KINDS = ("glb", "bvh", "fbx")
+JOINTS = ["pelvis", "head", "left_ankle", "right_ankle"]
 _MARK = "DIFFOPT_BLENDER_RESULT "
 
 
 # ---------------------------------------------------------------------------------------------- inside Blender
-def _blender_main(glb: str, bvh: str, bvh_scale: float, joints: list[str]) -> dict:
+def _blender_main(jobs: list[dict], joints: list[str]) -> list[dict]:
+    """For each job {"file", "fbx"?, "track"?}: an empty scene, `import_motion(file)`, then optionally the scene
+    written as FBX (`export_fbx`) and the joints' world positions on every frame of the range."""
     import bpy  # noqa: PLC0415  (only exists inside Blender)
 
-    def reset() -> None:
+    script = runpy.run_path(str(REPO / "diffopt_core" / "io" / "blender_import.py"))
+    results = []
+    for job in jobs:
         bpy.ops.wm.read_factory_settings(use_empty=True)
+        result = script["import_motion"](job["file"])
+        if job.get("fbx"):
+            script["export_fbx"](job["fbx"])
+        if job.get("track"):
+            result["positions"] = _track(joints)
+        results.append(result)
+    return results
 
-    def track(arm: object, start: int, end: int) -> dict[str, list[list[float]]]:
-        scene = bpy.context.scene
-        out: dict[str, list[list[float]]] = {name: [] for name in joints}
-        for f in range(start, end + 1):
-            scene.frame_set(f)
-            for name in joints:
-                p = arm.matrix_world @ arm.pose.bones[name].head
-                out[name].append([p.x, p.y, p.z])
-        return out
 
-    def frame_range(arm: object) -> tuple[int, int]:
-        start, end = arm.animation_data.action.frame_range
-        return int(round(start)), int(round(end))
+def _track(joints: list[str]) -> dict[str, list[list[float]]]:
+    import bpy  # noqa: PLC0415
 
-    result: dict = {"blender": bpy.app.version_string}
-    reset()
-    with open(glb, "rb") as fh:
-        head = fh.read(20)
-        jlen = int.from_bytes(head[12:16], "little")
-        extras = json.loads(fh.read(jlen))["asset"]["extras"]
-    fps = float(extras["fps"])
     scene = bpy.context.scene
-    scene.render.fps = max(1, int(round(fps)))
-    scene.render.fps_base = scene.render.fps / fps  # Blender places glTF keys at time x scene fps
-    _patch_numpy_aliases()
-    bpy.ops.import_scene.gltf(filepath=glb)
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    start, end = frame_range(arm)
-    result["glb"] = {"frames": end - start + 1, "start": start, "positions": track(arm, start, end),
-                     "meshes": [o.name for o in bpy.data.objects if o.type == "MESH"],
-                     "cameras": [o.name for o in bpy.data.objects if o.type == "CAMERA"]}
-    reset()
-    _patch_bvh_importer()
-    bpy.ops.import_anim.bvh(filepath=bvh, global_scale=bvh_scale, frame_start=1, use_fps_scale=False,
-                            update_scene_fps=True, update_scene_duration=True, axis_forward="-Z", axis_up="Y")
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    start, end = frame_range(arm)
-    result["bvh"] = {"frames": end - start + 1, "scene_fps": bpy.context.scene.render.fps /
-                     bpy.context.scene.render.fps_base, "positions": track(arm, start, end)}
-    return result
-
-
-def _patch_numpy_aliases() -> None:
-    """Debian's Blender 3.4.1 glTF add-on uses `np.bool`, removed in NumPy 1.24 (Debian 12 ships 1.24.2)."""
-    import numpy as np
-
-    if "bool" not in np.__dict__:
-        np.bool = bool
-
-
-def _patch_bvh_importer() -> None:
-    """Debian's Blender 3.4.1 runs on Python 3.11, where the BVH add-on's `open(path, 'rU')` is an error.
-
-    The add-on is fine otherwise; give its module an `open` that drops the obsolete 'U' flag (Blender's own
-    builds bundle an older Python and need no patch).
-    """
-    import builtins
-
-    import io_anim_bvh.import_bvh as importer  # noqa: PLC0415
-
-    def open_without_u(file, mode="r", *args, **kwargs):  # type: ignore[no-untyped-def]
-        return builtins.open(file, mode.replace("U", ""), *args, **kwargs)
-
-    importer.open = open_without_u
+    arm = max((o for o in scene.objects if o.type == "ARMATURE"), key=lambda o: len(o.data.bones))
+    out: dict[str, list[list[float]]] = {name: [] for name in joints}
+    for f in range(scene.frame_start, scene.frame_end + 1):
+        scene.frame_set(f)
+        for name in joints:
+            p = arm.matrix_world @ arm.pose.bones[name].head
+            out[name].append([p.x, p.y, p.z])
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- outside Blender
@@ -111,54 +81,110 @@ def _displacement(points: list[list[float]]) -> float:
     return sum((a - b) ** 2 for a, b in zip(points[-1], points[0])) ** 0.5
 
 
-def compare(measured: dict, npz_root: list[list[float]], frames: int) -> dict:
-    """The checks, from Blender's measurements and the NPZ's pelvis track (world, +Y up)."""
-    checks: dict = {"npz": {"frames": frames, "path_m": _path_length(npz_root),
+def _blender_world(p: list[float]) -> list[float]:
+    """A +Y-up world point (the NPZ's) in Blender's +Z-up world, as the importers convert it."""
+    return [p[0], -p[2], p[1]]
+
+
+def compare(measured: dict[str, dict], npz_root: list[list[float]], fps: float) -> dict:
+    """The checks, from Blender's measurements (per kind: `import_motion`'s summary with `positions`) and the
+    NPZ's pelvis track (world, +Y up)."""
+    frames = len(npz_root)
+    truth = [_blender_world(p) for p in npz_root]
+    checks: dict = {"npz": {"frames": frames, "fps": fps, "path_m": _path_length(npz_root),
                             "displacement_m": _displacement(npz_root)}}
     ok = True
-    for kind in ("glb", "bvh"):
-        pos = measured[kind]["positions"]
+    for kind, m in measured.items():
+        pos = m["positions"]
         pelvis = pos["pelvis"]
+        arm = max(m["armatures"], key=lambda a: len(a["bones"]))
         upright = all(h[2] > p[2] > la[2] and p[2] > ra[2] for h, p, la, ra in
                       zip(pos["head"], pelvis, pos["left_ankle"], pos["right_ankle"]))
-        row = {"frames": measured[kind]["frames"], "path_m": _path_length(pelvis),
-               "displacement_m": _displacement(pelvis), "upright_all_frames": upright,
-               "min_head_above_pelvis_m": min(h[2] - p[2] for h, p in zip(pos["head"], pelvis))}
+        first, last = m["scene_range"]
+        row = {"frames": last - first + 1, "scene_range": [first, last],
+               "scene_fps": m["scene_fps"] / m["scene_fps_base"], "max_key_offset_frames": m["max_key_offset_frames"],
+               "bones": len(arm["bones"]), "bone_names": arm["bones"], "armature": arm["name"],
+               "path_m": _path_length(pelvis), "displacement_m": _displacement(pelvis),
+               "root_max_error_m": max((sum((a - b) ** 2 for a, b in zip(p, q)) ** 0.5 for p, q in zip(pelvis, truth)),
+                                       default=float("inf")),
+               "upright_all_frames": upright,
+               "min_head_above_pelvis_m": min(h[2] - p[2] for h, p in zip(pos["head"], pelvis)),
+               "meshes": m["meshes"], "skinned_meshes": m["skinned_meshes"], "cameras": m["cameras"]}
+        if kind in ("glb", "fbx"):  # the body mesh follows this armature
+            row["body_skinned"] = m["skinned_meshes"].get("body", {}).get("armature") == arm["name"]
         row["path_error_m"] = abs(row["path_m"] - checks["npz"]["path_m"])
         row["displacement_error_m"] = abs(row["displacement_m"] - checks["npz"]["displacement_m"])
-        row["passed"] = (row["frames"] == frames and row["path_error_m"] <= TOLERANCE_M
-                         and row["displacement_error_m"] <= TOLERANCE_M and upright)
-        ok = ok and row["passed"]
+        row["passed"] = (row["frames"] == frames == len(pelvis) and row["scene_range"] == [1, frames]
+                         and abs(row["scene_fps"] - fps) < 1e-3
+                         and row["max_key_offset_frames"] <= KEY_TOLERANCE_FRAMES
+                         and row["root_max_error_m"] <= ROOT_TOLERANCE_M
+                         and row["path_error_m"] <= TOLERANCE_M and row["displacement_error_m"] <= TOLERANCE_M
+                         and upright and row.get("body_skinned", True))
         checks[kind] = row
-    checks["glb"]["meshes"] = measured["glb"]["meshes"]
-    checks["glb"]["cameras"] = measured["glb"]["cameras"]
-    checks["bvh"]["scene_fps"] = measured["bvh"]["scene_fps"]
-    checks["blender"] = measured["blender"]
+    if "glb" in checks and "fbx" in checks:
+        checks["fbx"]["same_bones_as_glb"] = checks["fbx"]["bone_names"] == checks["glb"]["bone_names"]
+        checks["fbx"]["passed"] = checks["fbx"]["passed"] and checks["fbx"]["same_bones_as_glb"]
+    ok = all(checks[kind]["passed"] for kind in measured)
+    checks["blender"] = next(iter(measured.values()))["blender"]
     checks["passed"] = ok
     return checks
 
 
-def run_check(motion: object, workdir: Path, blender: str = "blender", timeout_s: float = 300.0) -> dict:
-    """Export `motion` to `workdir`, import both files in Blender, return the comparison (see `compare`)."""
-    from diffopt_core.io.bvh_writer import UNITS_PER_METRE, BvhConfig, export_bvh
-    from diffopt_core.io.glb import export_glb
-
-    workdir.mkdir(parents=True, exist_ok=True)
-    glb, bvh = workdir / "motion.glb", workdir / "motion.bvh"
-    export_glb(motion, glb)
-    config = BvhConfig()
-    export_bvh(motion, bvh, config)
-    args = {"glb": str(glb), "bvh": str(bvh), "bvh_scale": 1.0 / UNITS_PER_METRE[config.units],
-            "joints": ["pelvis", "head", "left_ankle", "right_ankle"]}
-    cmd = [blender, "-b", "--factory-startup", "--python", str(Path(__file__).resolve()), "--",
-           "--inside-blender", json.dumps(args)]
+def run_blender_jobs(jobs: list[dict], blender: str = "blender", timeout_s: float = 300.0,
+                     joints: list[str] = JOINTS) -> list[dict]:
+    """One headless Blender running `_blender_main(jobs, joints)`; its results, in the jobs' order."""
+    cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(Path(__file__).resolve()),
+           "--", "--inside-blender", json.dumps({"jobs": jobs, "joints": joints})]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
     line = next((ln for ln in proc.stdout.splitlines() if ln.startswith(_MARK)), None)
     if proc.returncode != 0 or line is None:
         raise RuntimeError(f"blender failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-    measured = json.loads(line[len(_MARK):])
+    return json.loads(line[len(_MARK):])
+
+
+def write_exports(motion: object, workdir: Path, blender: str = "blender", fbx: bool = True) -> dict[str, Path]:
+    """motion.glb, motion.bvh (+ .bvh.json) and, with `fbx`, motion.fbx (through Blender) in `workdir`."""
+    from diffopt_core.io.bvh_writer import export_bvh
+    from diffopt_core.io.fbx import FbxConfig, export_fbx
+    from diffopt_core.io.glb import export_glb
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    paths = {kind: workdir / f"motion.{kind}" for kind in KINDS}
+    export_glb(motion, paths["glb"])
+    export_bvh(motion, paths["bvh"])
+    if fbx:
+        export_fbx(motion, paths["fbx"], config=FbxConfig(blender=blender))
+    else:
+        del paths["fbx"]
+    return paths
+
+
+def run_check(motion: object, workdir: Path, blender: str = "blender", timeout_s: float = 300.0) -> dict:
+    """Export `motion` to `workdir` (GLB, BVH, FBX), import each in Blender, return the comparison (`compare`)."""
+    paths = write_exports(motion, workdir, blender)
+    jobs = [{"file": str(paths[kind]), "track": True} for kind in KINDS]
+    measured = dict(zip(KINDS, run_blender_jobs(jobs, blender, timeout_s)))
     root = [[float(v) for v in row] for row in motion.root_trans]
-    return compare(measured, root, len(root))
+    result = compare(measured, root, float(motion.fps))
+    result["fbx_bytes"] = paths["fbx"].stat().st_size
+    return result
+
+
+def table(result: dict) -> str:
+    """The short table the docs record: per file, bones, frames, scene range and rate, root path and errors."""
+    lines = ["| file | bones | frames | scene range | scene fps | max key offset | pelvis path | path error | "
+             "max root error | passed |", "|---|---|---|---|---|---|---|---|---|---|",
+             f"| NPZ | 22 (+ root in GLB/FBX) | {result['npz']['frames']} | | {result['npz']['fps']:g} | | "
+             f"{result['npz']['path_m']:.4f} m | | | |"]
+    for kind in KINDS:
+        r = result.get(kind)
+        if r is not None:
+            lines.append(f"| {kind.upper()} | {r['bones']} | {r['frames']} | {r['scene_range'][0]}-"
+                         f"{r['scene_range'][1]} | {r['scene_fps']:.3f} | {r['max_key_offset_frames']:.1e} | "
+                         f"{r['path_m']:.4f} m | {r['path_error_m'] * 1e6:.1f} um | "
+                         f"{r['root_max_error_m'] * 1e6:.1f} um | {'yes' if r['passed'] else 'NO'} |")
+    names = result.get("fbx", result.get("glb", {})).get("bone_names", [])
+    return "\n".join(lines) + f"\nbones: {', '.join(names)}"
 
 
 def export_sizes(motion: object) -> dict:
@@ -182,18 +208,18 @@ def export_sizes(motion: object) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--npz", type=Path, help="motion.npz to check (default: the tests' real walk)")
-    parser.add_argument("--out", type=Path, help="where to write the GLB/BVH (default: a temporary folder)")
+    parser.add_argument("--out", type=Path, help="where to write the GLB/BVH/FBX (default: a temporary folder)")
     parser.add_argument("--json", type=Path, help="also write the result here")
     parser.add_argument("--blender", default=shutil.which("blender") or "blender")
     parser.add_argument("--sizes-only", action="store_true", help="print the export sizes only (no Blender)")
     args = parser.parse_args(argv)
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(REPO))
     if args.npz is not None:
         from diffopt_core.io.motion import load_motion
 
         motion = load_motion(args.npz)
     else:
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        sys.path.insert(0, str(REPO / "tests"))
         from test_export_common import real_motion
 
         motion = real_motion()
@@ -204,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         result = run_check(motion, args.out or Path(tmp), args.blender)
     result["sizes"] = export_sizes(motion)
     text = json.dumps(result, indent=2)
+    print(table(result) + "\n")
     print(text)
     if args.json:
         args.json.write_text(text + "\n")

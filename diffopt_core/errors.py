@@ -47,3 +47,23 @@ class CancelledError(DiffoptError):
     """The caller's cancel flag was set; the fit stopped at a step boundary."""
 
     code = "cancelled"
+
+
+class ToolError(DiffoptError):
+    """An external program the core runs for an export (Blender for FBX) failed. `tool` names it."""
+
+    code = "tool_failed"
+
+    def __init__(self, tool: str, message: str) -> None:
+        self.tool = tool
+        super().__init__(f"{tool}: {message}")
+
+
+class MissingToolError(ToolError):
+    """An export needs a program that is not installed. `tool` names it, `install` says how to get it."""
+
+    code = "tool_missing"
+
+    def __init__(self, tool: str, needed_for: str, install: str) -> None:
+        self.needed_for, self.install = needed_for, install
+        super().__init__(tool, f"not found on PATH; {needed_for} needs it ({install})")

@@ -288,7 +288,7 @@ def _metadata(motion: Any, T: int, fps: float) -> dict[str, Any]:
         "joint_names": list(JOINT_NAMES), "root_bone": "root (pelvis projected to the floor)",
         "prior_used": bool(getattr(motion, "prior_used", False)),
         "software_version": str(getattr(motion, "software_version", "")), "exporter": f"diffopt {__version__}",
-        "blender": "set the scene frame rate to `fps` before importing",
+        "blender": "import with scripts/blender_import.py: the scene at `fps`, its range the clip, keys on frames",
     }
 
 
