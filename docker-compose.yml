@@ -2,6 +2,8 @@
 #   docker compose up -d --scale worker=4
 #   docker compose run --rm api diffopt keys create --name lab-a
 # Workers on other machines join by pointing at the same DATABASE_URL, BROKER_URL and upload volume (or S3).
+# The image has Blender (Dockerfile), so the workers write the fbx export and the API, seeing `blender` on its
+# PATH, accepts it; with an API image built without Blender, set DIFFOPT_EXPORT_TOOLS='["blender"]' on the API.
 
 x-service-env: &service-env
   DIFFOPT_ENVIRONMENT: production

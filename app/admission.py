@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 from app.problems import Conflict, IdempotencyMismatch, InvalidInput, TooManyJobs, Unprocessable
 from app.schemas import JobOptions
 from app.settings import ApiSettings
+from diffopt_core.jobspec import EXPORT_TOOLS
 from service.db.models import ApiKey, IdempotencyRecord, Job, utcnow
 
 OPTION_NAMES = tuple(JobOptions.model_fields)
@@ -32,6 +33,18 @@ def check_body_model(name: str, settings: ApiSettings) -> None:
         raise Unprocessable(f"body_model {name!r} is not installed on this server; available: "
                             f"{', '.join(settings.body_models)}",
                             errors=[{"loc": ["body", "body_model"], "msg": "unknown body model"}])
+
+
+def check_export_tools(exports: list[str], settings: ApiSettings) -> None:
+    """422 naming the program when an export needs one the workers do not have (fbx: blender)."""
+    missing = {e: EXPORT_TOOLS[e] for e in exports
+               if e in EXPORT_TOOLS and not settings.has_export_tool(EXPORT_TOOLS[e])}
+    if missing:
+        what = ", ".join(f"{e} needs {tool}" for e, tool in missing.items())
+        raise Unprocessable(f"export(s) {', '.join(missing)} unavailable on this server: {what}, which is not "
+                            f"installed; ask without them, or install it on the workers (docs/exports.md)",
+                            errors=[{"loc": ["body", "exports"], "msg": f"{e} needs {tool}, not installed"}
+                                    for e, tool in missing.items()])
 
 
 def parse_options(fields: dict[str, list[str]]) -> JobOptions:

@@ -52,7 +52,8 @@ class JobOptions(BaseModel):
     trim_end_s: float | None = Field(None, gt=0)
     """End of the part to process, seconds from the start."""
     exports: list[Export] = Field(default_factory=lambda: list(SPEC.exports))
-    """Artifacts to produce; `npz` (motion.npz) is always produced."""
+    """Artifacts to produce; `npz` (motion.npz) is always produced; `fbx` only where the server has Blender (a 422
+    names it otherwise)."""
     foot_lock: FootLock = SPEC.foot_lock
     """Foot contacts from the body odometer in the fit (recorded in report.json)."""
 

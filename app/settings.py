@@ -5,6 +5,7 @@ Read from the environment like every setting (`DIFFOPT_<FIELD>`); sizes are byte
 
 from __future__ import annotations
 
+import shutil
 from functools import lru_cache
 
 from pydantic import Field
@@ -41,6 +42,14 @@ class ApiSettings(ServiceSettings):
     """Value of `Retry-After` on 429 answers."""
     idempotency_in_flight_s: float = 3600.0
     """An in-flight Idempotency-Key record older than this is considered abandoned."""
+    export_tools: tuple[str, ...] | None = None
+    """External programs the workers have for the exports that need one (`jobspec.EXPORT_TOOLS`: `blender` for
+    fbx), e.g. DIFFOPT_EXPORT_TOOLS='["blender"]'; None (default): those on this process's PATH, right where the
+    API and the workers share an image (docker-compose.yml)."""
+
+    def has_export_tool(self, tool: str) -> bool:
+        """Whether the workers can run `tool` (`export_tools`, else this process's PATH)."""
+        return tool in self.export_tools if self.export_tools is not None else shutil.which(tool) is not None
 
 
 @lru_cache(maxsize=1)

@@ -19,8 +19,12 @@ from diffopt_core.errors import ConfigError
 
 PRESETS = ("fast", "default", "best")
 """Fit iteration presets, shortest first (`fit.config.PRESET_ITERS` holds their iteration counts)."""
-EXPORTS = ("npz", "glb", "bvh", "report", "previews")
+EXPORTS = ("npz", "glb", "fbx", "bvh", "report", "previews")
 """Artifacts a run can write, in the order they are written; `npz` (motion.npz) is always written."""
+EXPORT_TOOLS = {"fbx": "blender"}
+"""Exports that need an external program (on the worker's PATH), and its name: FBX is the GLB through Blender."""
+DEFAULT_EXPORTS = tuple(e for e in EXPORTS if e not in EXPORT_TOOLS)
+"""What a run writes unless asked otherwise: every export that needs no external program."""
 FOOT_LOCK_MODES = ("off", "auto", "strict")
 """Foot contacts from the body odometer in the fit (`FitConfig.foot_lock`)."""
 INPUT_KINDS = ("video", "bundle")
@@ -49,8 +53,8 @@ class PipelineOptions:
     """Start of the processed part, seconds from the first frame."""
     trim_end_s: float | None = None
     """End of the processed part, seconds from the first frame."""
-    exports: tuple[str, ...] = EXPORTS
-    """Artifacts to write; motion.npz is always written."""
+    exports: tuple[str, ...] = DEFAULT_EXPORTS
+    """Artifacts to write (`EXPORTS`); motion.npz is always written."""
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Foot contacts in the fit: one of `FOOT_LOCK_MODES`."""
     fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -83,9 +87,9 @@ class PipelineOptions:
 
 
 def parse_exports(text: str | None) -> tuple[str, ...]:
-    """A comma-separated export list (a CLI flag, a form field); None means all of them."""
+    """A comma-separated export list (a CLI flag, a form field); None means the defaults (`DEFAULT_EXPORTS`)."""
     if text is None:
-        return EXPORTS
+        return DEFAULT_EXPORTS
     return tuple(e.strip() for e in text.split(",") if e.strip())
 
 

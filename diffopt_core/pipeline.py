@@ -25,12 +25,14 @@ from diffopt_core.jobspec import EXPORTS, PipelineOptions, detect_input_kind
 if TYPE_CHECKING:
     from diffopt_core.fit import FitConfig
     from diffopt_core.io.bvh_writer import BvhConfig
+    from diffopt_core.io.fbx import FbxConfig
     from diffopt_core.io.glb import GlbConfig
     from diffopt_core.prior import SDSConfig
     from diffopt_core.video.track import TrackConfig
 
 MEDIA_TYPES = {".npz": "application/x-npz", ".glb": "model/gltf-binary", ".bvh": "application/x-bvh",
-               ".json": "application/json", ".png": "image/png", ".mp4": "video/mp4"}
+               ".fbx": "application/octet-stream", ".json": "application/json", ".png": "image/png",
+               ".mp4": "video/mp4"}  # FBX has no registered media type
 # Share of the progress bar each stage takes, video input / bundle input.
 SPANS_VIDEO = {"track": (0.0, 0.3), "fit": (0.3, 0.9), "export": (0.9, 1.0)}
 SPANS_BUNDLE = {"track": (0.0, 0.0), "fit": (0.0, 0.9), "export": (0.9, 1.0)}
@@ -61,7 +63,9 @@ class RunConfig:
     track: TrackConfig | None = None
     """The video front-end's settings; None for a bundle input."""
     glb: GlbConfig | None = None
-    """The GLB exporter's settings, when a GLB was asked for."""
+    """The GLB exporter's settings, when a GLB or an FBX (made from the GLB) was asked for."""
+    fbx: FbxConfig | None = None
+    """How Blender runs for the FBX, when one was asked for."""
     bvh: BvhConfig | None = None
     """The BVH exporter's settings, when a BVH was asked for."""
 
@@ -142,6 +146,9 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
 
     options.validate()
     body = body_for(options.body_model, body_dir)  # before any work: an uninstalled body fails fast
+    if "fbx" in options.exports:  # and so does a missing Blender
+        from diffopt_core.io.fbx import find_blender
+        find_blender()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cancel = should_cancel or (lambda: False)
@@ -180,9 +187,12 @@ def export_configs(run: RunConfig) -> RunConfig:
     """`run` with the settings of the exporters its options ask for (the pipeline writes the BVH's sidecar
     itself, as an artifact of its own)."""
     changes: dict[str, Any] = {}
-    if "glb" in run.options.exports:
+    if "glb" in run.options.exports or "fbx" in run.options.exports:
         from diffopt_core.io.glb import GlbConfig
         changes["glb"] = GlbConfig()
+    if "fbx" in run.options.exports:
+        from diffopt_core.io.fbx import FbxConfig
+        changes["fbx"] = FbxConfig()
     if "bvh" in run.options.exports:
         from diffopt_core.io.bvh_writer import BvhConfig
         changes["bvh"] = BvhConfig(sidecar=False)
@@ -203,6 +213,11 @@ def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_pat
         from diffopt_core.io.glb import body_mesh_for, export_glb
         return [write_artifact(out_dir, "motion.glb",
                                lambda p: export_glb(motion, p, body_mesh_for(motion, body), run.glb))]
+    if export == "fbx":
+        from diffopt_core.io.fbx import export_fbx
+        from diffopt_core.io.glb import body_mesh_for
+        return [write_artifact(out_dir, "motion.fbx",
+                               lambda p: export_fbx(motion, p, body_mesh_for(motion, body), run.glb, run.fbx))]
     if export == "bvh":
         from diffopt_core.io.bvh_writer import bvh_metadata, export_bvh
         meta = json.dumps(bvh_metadata(motion, run.bvh), indent=2)  # units and axes: BVH has no place for them

@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 
 from diffopt_core.body.canonical import BODY_MODEL_NAME
-from diffopt_core.jobspec import (DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, EXPORTS, FOOT_LOCK_MODES,
-                                  PRESETS, PipelineOptions, parse_exports)
+from diffopt_core.jobspec import (DEFAULT_EXPORTS, DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, EXPORTS,
+                                  FOOT_LOCK_MODES, PRESETS, PipelineOptions, parse_exports)
 from diffopt_core.video.cli import add_video_options
 
 
@@ -25,7 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_video_options(r)
     r.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS, help="fit preset")
     r.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads for the run")
-    r.add_argument("--exports", default=None, help=f"comma-separated subset of {','.join(EXPORTS)} (default all)")
+    r.add_argument("--exports", default=None, help=f"comma-separated subset of {','.join(EXPORTS)} (default "
+                                                   f"{','.join(DEFAULT_EXPORTS)}; fbx needs blender on PATH)")
     r.add_argument("--foot-lock", default=DEFAULT_FOOT_LOCK, choices=FOOT_LOCK_MODES,
                    help=f"foot contacts from the body odometer in the fit (default {DEFAULT_FOOT_LOCK})")
     r.add_argument("--body", default=BODY_MODEL_NAME, metavar="NAME",

@@ -76,7 +76,9 @@ def test_defaults_agree_from_the_api_through_the_worker_and_the_cli(tmp_path: Pa
     from_worker = worker_options(stored, tmp_path)
     from_cli = run_options(subcommand("run").parse_args(["video.mp4", "--out", "out"]))
     assert from_worker == from_cli == worker_options({}, tmp_path)  # a row without the names: the same defaults
-    assert from_worker.exports == jobspec.EXPORTS  # every export unless asked otherwise, in every layer
+    # every export that needs no external program unless asked otherwise, in every layer; fbx (Blender) on request
+    assert from_worker.exports == jobspec.DEFAULT_EXPORTS == tuple(e for e in jobspec.EXPORTS if e != "fbx")
+    assert set(jobspec.EXPORT_TOOLS) <= set(jobspec.EXPORTS)
     assert PipelineOptions.from_dict({}) == PipelineOptions()
 
 

@@ -100,6 +100,20 @@ def test_missing_and_wrong_api_keys_get_401_and_other_keys_404(api: Api) -> None
     assert api.client.get("/v1/jobs", headers=api.h(other)).json()["items"] == []
 
 
+@pytest.mark.parametrize("tools", [(), ("blender",)])
+def test_fbx_is_refused_with_the_missing_tool_named(tmp_path: Path, sqlite_url: str, tools: tuple[str, ...]) -> None:
+    api = Api(tmp_path, sqlite_url, export_tools=tools)
+    r = api.post(bundle_bytes(), exports="glb,fbx")
+    if tools:
+        assert r.status_code == 202, r.text
+        assert r.json()["options"]["exports"] == ["npz", "glb", "fbx"]
+        return
+    body = assert_problem(r, 422, "fbx needs blender", "not installed")
+    assert body["errors"] == [{"loc": ["body", "exports"], "msg": "fbx needs blender, not installed"}]
+    assert api.leftovers() == ([], 0)
+    assert api.post(bundle_bytes(), exports="glb").status_code == 202  # the rest still works
+
+
 @pytest.mark.parametrize("case", ["not_a_video", "truncated_moov_missing", "truncated_faststart", "empty",
                                   "wrong_shapes", "unknown_option", "bad_option_value", "unknown_body_model",
                                   "no_file"])

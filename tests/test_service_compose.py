@@ -94,4 +94,7 @@ def test_dockerfile_ships_what_the_commands_need() -> None:
         assert re.search(rf"^COPY .*\b{re.escape(path)}\b", text, re.M), path
         assert (REPO_ROOT / path).exists()
     assert "pip install -e ." in text  # alembic.ini and migrations/ stay beside service/db/session.py
+    # Blender for the fbx export, from the Debian release blender_import.py is tested with
+    assert "apt-get install -y --no-install-recommends blender python3-numpy" in text
+    assert re.search(r"^FROM python:3\.11-slim-bookworm$", text, re.M)
     assert re.search(r'^CMD \["uvicorn", "app\.main:create_app", "--factory"', text, re.M)

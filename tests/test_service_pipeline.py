@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import bundle_bytes
-from diffopt_core.errors import ConfigError
+from diffopt_core.errors import ConfigError, MissingToolError
 from diffopt_core.io.bundle import load_bundle
 from diffopt_core.jobspec import PipelineOptions, detect_input_kind
 from diffopt_core.pipeline import run_pipeline, trim_bundle, write_artifact
@@ -35,7 +35,7 @@ def test_trim_keeps_frames_in_the_window_and_every_per_frame_array(tmp_path: Pat
 
 def test_options_are_checked() -> None:
     with pytest.raises(ConfigError, match="unknown export"):
-        PipelineOptions(exports=("npz", "fbx")).validate()
+        PipelineOptions(exports=("npz", "obj")).validate()
     with pytest.raises(ConfigError, match="outside"):
         PipelineOptions(fps=241.0).validate()
     PipelineOptions().validate()
@@ -46,6 +46,16 @@ def test_an_uninstalled_body_fails_before_any_work(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"body model 'smpl' is not installed: looked for .*bodies/smpl\.npz"):
         run_pipeline(tmp_path / "in.npz", tmp_path / "out", PipelineOptions(body_model="smpl"),
                      body_dir=tmp_path / "bodies")
+    assert not (tmp_path / "out").exists()
+
+
+def test_fbx_without_blender_fails_before_any_work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "in.npz").write_bytes(bundle_bytes())
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    with pytest.raises(MissingToolError, match="blender: not found on PATH; the fbx export needs it") as info:
+        run_pipeline(tmp_path / "in.npz", tmp_path / "out", PipelineOptions(exports=("npz", "fbx")))
+    assert info.value.tool == "blender" and info.value.code == "tool_missing"
+    assert "apt-get install -y --no-install-recommends blender python3-numpy" in str(info.value)
     assert not (tmp_path / "out").exists()
 
 
@@ -73,7 +83,7 @@ def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> N
                  "--iters", "2", "1", "1", "--quiet"]) == 0
     run, fit = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("run", "fit"))
     assert set(run) == set(fit) == {"input_kind", "config", "fit"} and run["input_kind"] == fit["input_kind"]
-    assert set(run["config"]) == set(fit["config"]) == {"options", "track", "fit", "sds", "glb", "bvh"}
+    assert set(run["config"]) == set(fit["config"]) == {"options", "track", "fit", "sds", "glb", "fbx", "bvh"}
     assert run["config"]["track"] is None and run["input_kind"] == "bundle"  # a bundle: nothing was tracked
     assert run["config"]["fit"] == fit["config"]["fit"] and run["config"]["fit"]["iters"] == iters
     assert run["config"]["sds"] == fit["config"]["sds"] and run["config"]["sds"]["t_max"] > 0

@@ -52,7 +52,8 @@ UPLOAD_BODY = {
                         "description": "override of the input frame rate"},
                 "trim_start_s": {"type": "number", "minimum": 0},
                 "trim_end_s": {"type": "number", "exclusiveMinimum": 0},
-                "exports": {"type": "string", "description": f"comma-separated subset of {', '.join(EXPORTS)}",
+                "exports": {"type": "string", "description": f"comma-separated subset of {', '.join(EXPORTS)} "
+                                                            "(fbx only where the server has Blender)",
                             "example": "npz,glb,bvh"},
                 "foot_lock": {"type": "string", "enum": list(FOOT_LOCK_MODES), "default": SPEC.foot_lock,
                               "description": "foot contacts from the body odometer in the fit"},
@@ -95,6 +96,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
             return JSONResponse(record.response_body, status_code=record.response_status, headers=headers)
         options = admission.parse_options(upload.fields)
         admission.check_body_model(options.body_model, settings)
+        admission.check_export_tools(options.exports, settings)
         admission.check_not_empty(upload.size, upload.path is not None)
         kind = kind_of_head(upload.head)
         if kind == "bundle":
