@@ -2,7 +2,7 @@
 # Debian 12 (bookworm) on purpose: its Blender 3.4.1 is the one diffopt_core/io/blender_import.py is tested with.
 FROM python:3.11-slim-bookworm
 
-# Blender (and the system numpy its glTF importer needs) for the fbx export; about 200 packages. Build with
+# Blender (and the system numpy its glTF importer needs) for the fbx export: 168 packages, 672 MB. Build with
 # --build-arg WITH_BLENDER=0 for an image without it: the API then answers 422 to fbx (it looks for `blender`).
 ARG WITH_BLENDER=1
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \

@@ -14,7 +14,7 @@ need=()
 command -v chromium >/dev/null || need+=(chromium)
 command -v node >/dev/null || need+=(nodejs npm)
 # Blender (Debian 12: 3.4.1) for the Blender import tests and the FBX export; its glTF importer needs the system
-# numpy. About 2 minutes and ~200 packages on a clean machine (docs/exports.md); without root the tests skip.
+# numpy. 168 packages, about 2 minutes on a clean machine (docs/exports.md); without root the tests skip.
 command -v blender >/dev/null || need+=(blender)
 dpkg -s python3-numpy >/dev/null 2>&1 || need+=(python3-numpy)
 if [ ${#need[@]} -gt 0 ] && [ "$(id -u)" = 0 ]; then
