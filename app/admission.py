@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 from app.problems import Conflict, IdempotencyMismatch, InvalidInput, TooManyJobs, Unprocessable
 from app.schemas import JobOptions
 from app.settings import ApiSettings
+from diffopt_core.jobspec import EXPORT_TOOLS
 from service.db.models import ApiKey, IdempotencyRecord, Job, utcnow
 from service.webhooks import CallbackRefused, allowed_entry
 
@@ -50,6 +51,18 @@ def parse_callback(fields: dict[str, list[str]], settings: ApiSettings) -> str |
         raise Unprocessable(str(exc), errors=[{"loc": ["body", CALLBACK_FIELD], "msg": str(exc)}],
                             allowed_hosts=list(settings.webhook_allowed_hosts)) from None
     return raw[0]
+
+
+def check_export_tools(exports: list[str], settings: ApiSettings) -> None:
+    """422 naming the program when an export needs one the workers do not have (fbx: blender)."""
+    missing = {e: EXPORT_TOOLS[e] for e in exports
+               if e in EXPORT_TOOLS and not settings.has_export_tool(EXPORT_TOOLS[e])}
+    if missing:
+        what = ", ".join(f"{e} needs {tool}" for e, tool in missing.items())
+        raise Unprocessable(f"export(s) {', '.join(missing)} unavailable on this server: {what}, which is not "
+                            f"installed; ask without them, or install it on the workers (docs/exports.md)",
+                            errors=[{"loc": ["body", "exports"], "msg": f"{e} needs {tool}, not installed"}
+                                    for e, tool in missing.items()])
 
 
 def parse_options(fields: dict[str, list[str]]) -> JobOptions:
