@@ -23,8 +23,9 @@ from fastapi import FastAPI, Header, HTTPException
 from fastapi.responses import Response
 from fastapi.testclient import TestClient
 from test_export_common import REPO, node_path, real_motion
+from viewer_assets import crawl
 
-from app.viewer.routes import router
+from app.viewer.routes import VENDOR_DIR, router
 from diffopt_core.body.canonical import JOINT_NAMES
 from diffopt_core.io.glb import export_glb
 
@@ -145,11 +146,30 @@ def test_routes_serve_pages_and_refuse_traversal() -> None:
     assert client.get("/v1/jobs/bad%20id/view").status_code == 404
     js = client.get("/v1/viewer/static/job.js")
     assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
-    three = client.get("/v1/viewer/static/vendor/three.module.js")
-    assert three.status_code == 200, "run `npm ci` at the repository root to install three.js"
-    assert client.get("/v1/viewer/static/vendor/addons/loaders/GLTFLoader.js").status_code == 200
-    for bad in ("../routes.py", "..%2Froutes.py", "vendor/../../routes.py", ".gitignore", "vendor/addons/../../x"):
+    for bad in ("../routes.py", "..%2Froutes.py", "vendor/../../routes.py", ".gitignore", "vendor/addons/../../x",
+                "vendor/missing.js"):
         assert client.get(f"/v1/viewer/static/{bad}").status_code == 404, bad
+
+
+def _fetch(client: TestClient):  # noqa: ANN202
+    def fetch(path: str) -> tuple[int, str, str]:
+        r = client.get(path)
+        return r.status_code, r.headers.get("content-type", ""), r.text
+    return fetch
+
+
+def test_every_asset_the_pages_load_is_served_from_the_package() -> None:
+    """three.js is vendored (no npm, no CDN): every module the pages import, recursively, answers 200."""
+    assets = crawl(_fetch(TestClient(_service(b""))), [f"/v1/jobs/{JOB}/view", "/v1/view"])
+    assert {p: s for p, (s, _) in assets.items() if s != 200} == {}
+    scripts = {p.rsplit("/v1/viewer/static/", 1)[-1] for p in assets if p.endswith(".js")}
+    assert scripts == {"job.js", "jobs.js", "api.js", "vendor/three.module.js", "vendor/three.core.js",
+                       "vendor/addons/loaders/GLTFLoader.js", "vendor/addons/controls/OrbitControls.js",
+                       "vendor/addons/utils/BufferGeometryUtils.js", "vendor/addons/utils/SkeletonUtils.js"}
+    assert all(assets[p][1].startswith("text/javascript") for p in assets if p.endswith(".js"))
+    assert (VENDOR_DIR / "VERSION").read_text() == "three 0.187.0\n"
+    assert "const REVISION = '187';" in (VENDOR_DIR / "three.core.js").read_text(encoding="utf-8")[:2000]
+    assert (VENDOR_DIR / "LICENSE").read_text(encoding="utf-8").startswith("The MIT License")
 
 
 @pytest.mark.slow

@@ -4,8 +4,8 @@ Routes (mount with `app.include_router(router)`):
 - `GET /v1/jobs/{job_id}/view`: the job page (status while it runs, then the animated figure, the root trajectory
   and the camera path, with play/pause and a time slider).
 - `GET /v1/view`: the jobs of a key, newest first, with progress, each linking to its page.
-- `GET /v1/viewer/static/{path}`: the pages' own JS/CSS and the three.js files copied from npm
-  (`npm ci` runs `app/viewer/vendor.mjs`; no CDN).
+- `GET /v1/viewer/static/{path}`: the pages' own JS/CSS and three.js 0.187.0 (MIT), vendored in `static/vendor/`
+  with its LICENSE and shipped in the Python package (re-vendored by `app/viewer/vendor.mjs`; no CDN, no npm).
 
 The pages hold no data and need no key to load: their scripts call the JSON API (`/v1/jobs...`) with the
 `X-API-Key` header. The key comes from `#key=...` (preferred: a fragment never reaches the server or its logs),
@@ -25,11 +25,6 @@ from fastapi.responses import FileResponse, HTMLResponse
 
 STATIC_DIR = Path(__file__).resolve().with_name("static")
 VENDOR_DIR = STATIC_DIR / "vendor"
-_NODE_THREE = Path(__file__).resolve().parents[2] / "node_modules" / "three"
-_NODE_FALLBACK = {
-    "three.module.js": "build/three.module.js", "three.core.js": "build/three.core.js",
-    "LICENSE": "LICENSE",
-}
 _JOB_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _MEDIA = {".js": "text/javascript", ".mjs": "text/javascript", ".css": "text/css", ".html": "text/html"}
 
@@ -46,7 +41,7 @@ def _page(request: Request, name: str, job_id: str = "") -> HTMLResponse:
     html = _template(name).replace("{{BASE}}", base).replace("{{JOB_ID}}", job_id)
     headers = {"Cache-Control": "no-store", "Referrer-Policy": "no-referrer",
                "Content-Security-Policy": "default-src 'self'; script-src 'self' 'unsafe-inline'; "
-                                          "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+                                          "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; media-src 'self' blob:; "
                                           "connect-src 'self' blob: data:; object-src 'none'; base-uri 'none'"}
     return HTMLResponse(html, headers=headers)
 
@@ -74,22 +69,11 @@ def viewer_static(path: str) -> FileResponse:
 
 
 def _resolve_static(path: str) -> Path:
-    """The file for a static URL path, refusing anything outside the static folder (or three's npm package)."""
+    """The file for a static URL path, refusing anything outside the static folder."""
     parts = path.split("/")
     if not path or any(p in ("", ".", "..") or p.startswith(".") or "\\" in p for p in parts):
         raise HTTPException(status_code=404, detail="not found")
     candidate = (STATIC_DIR / path).resolve()
     if candidate.is_file() and STATIC_DIR in candidate.parents:
         return candidate
-    if parts[0] == "vendor":
-        rest = "/".join(parts[1:])
-        fallback = _NODE_FALLBACK.get(rest) or (
-            "examples/jsm/" + rest[len("addons/"):] if rest.startswith("addons/") else None)
-        if fallback is not None:
-            node_file = (_NODE_THREE / fallback).resolve()
-            if node_file.is_file() and _NODE_THREE.resolve() in node_file.parents:
-                return node_file
-        raise HTTPException(status_code=503, detail="three.js is not installed for the viewer: run `npm ci` "
-                                                    "at the repository root (it copies three into "
-                                                    "app/viewer/static/vendor)")
     raise HTTPException(status_code=404, detail="not found")

@@ -1,11 +1,16 @@
-// Copies the three.js files the viewer page serves from node_modules into app/viewer/static/vendor.
-// Run after `npm ci` (as `npm run vendor`); the page never loads anything from a CDN.
+// Re-vendors the three.js files the viewer page serves into app/viewer/static/vendor (committed, shipped in the
+// Python package): only to move to another three.js version. The page never loads anything from a CDN.
+//   npm pack three@0.187.0 && tar xzf three-0.187.0.tgz && node app/viewer/vendor.mjs package
 import { copyFileSync, mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
-import { dirname, join } from 'node:path';
+import { dirname, join, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
 
 const here = dirname(fileURLToPath(import.meta.url));
-const three = join(here, '..', '..', 'node_modules', 'three');
+if (process.argv.length !== 3) {
+  console.error('usage: node app/viewer/vendor.mjs UNPACKED_THREE_PACKAGE_DIR');
+  process.exit(2);
+}
+const three = resolve(process.argv[2]);
 const out = join(here, 'static', 'vendor');
 const files = {
   'three.module.js': 'build/three.module.js',
