@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
+
+import av
 
 import cv2
 import numpy as np
@@ -41,7 +44,7 @@ def test_overlay_mp4_on_the_input_video(tmp_path: Path) -> None:
     m = real_motion()
     path = tmp_path / "overlay.mp4"
     n = write_overlay_video(m, path, video=VIDEO, config=PreviewConfig(max_width=320, max_frames=40))
-    assert n == 40 and not list(tmp_path.glob("*.part*"))
+    assert n == 40 and [p.name for p in tmp_path.iterdir()] == ["overlay.mp4"]
     cap = cv2.VideoCapture(str(path))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 40 and abs(cap.get(cv2.CAP_PROP_FPS) - m.fps) < 0.01
     ok, frame = cap.read()
@@ -57,6 +60,35 @@ def test_overlay_mp4_on_the_input_video(tmp_path: Path) -> None:
     middle = np.abs(frame[h // 3: 2 * h // 3, w // 3: 2 * w // 3].astype(int)
                     - first[h // 3: 2 * h // 3, w // 3: 2 * w // 3].astype(int)).max(-1)
     assert corner < 12 and (middle > 80).mean() > 0.005
+
+
+def _top_level_boxes(path: Path) -> list[str]:
+    """The MP4's top-level box types in file order (ISO BMFF: 32-bit size + type; size 1 = 64-bit size)."""
+    data, boxes, at = path.read_bytes(), [], 0
+    while at + 8 <= len(data):
+        size, kind = struct.unpack(">I4s", data[at:at + 8])
+        if size == 1:
+            size = struct.unpack(">Q", data[at + 8:at + 16])[0]
+        boxes.append(kind.decode("latin-1"))
+        at += size if size else len(data)
+    return boxes
+
+
+def test_overlay_mp4_is_h264_yuv420p_with_the_index_first(tmp_path: Path) -> None:
+    """What browsers need to play it as it downloads: H.264, 4:2:0, and moov before mdat (faststart)."""
+    m = real_motion()
+    path = tmp_path / "overlay.mp4"
+    write_overlay_video(m, path, config=PreviewConfig(max_width=320, max_frames=30))
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        assert stream.codec_context.pix_fmt == "yuv420p"
+        assert abs(float(stream.average_rate) - m.fps) < 0.01
+        frames = list(container.decode(stream))
+    W, H = (int(v) for v in m.image_size)
+    assert len(frames) == 30 and (frames[0].width, frames[0].height) == (320, round(320 * H / W) // 2 * 2)
+    boxes = _top_level_boxes(path)
+    assert "moov" in boxes and "mdat" in boxes and boxes.index("moov") < boxes.index("mdat"), boxes
 
 
 def test_overlay_gif_on_a_blank_canvas(tmp_path: Path) -> None:

@@ -4,12 +4,14 @@ World: right-handed, +Y up, metres. The plot looks down -Y: X to the right, +Z t
 (a true top view, not a mirror image). Camera: OpenCV pinhole, `x_cam = R_cam_from_world @ x_world + t`, pixels
 with the origin at the top-left corner. The overlay draws the 22 canonical joints projected through the refined
 per-frame camera onto the input video (when given) or onto a blank canvas of the motion's image size.
-Videos: `.mp4` is written by OpenCV's VideoWriter with the `mp4v` codec, `.gif` by Pillow.
+Videos: `.mp4` is H.264 (libx264 in PyAV's own FFmpeg), yuv420p, with the index (moov) before the data
+(faststart), so browsers play it as it downloads; `.gif` is written by Pillow.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +35,8 @@ class PreviewConfig:
     """BGR colour of the blank canvas used when no input video is given."""
     line_width: int = 2
     """Bone thickness in output pixels."""
+    crf: int = 23
+    """H.264 constant rate factor of the MP4 (0-51, lower is better and larger; 23 is x264's default)."""
 
 
 def plot_trajectory_png(motion: Any, path: str | Path, dpi: int = 110) -> None:
@@ -98,8 +102,8 @@ def write_overlay_video(motion: Any, path: str | Path, video: str | Path | None 
     """
     import cv2
 
-    if config.max_width < 16 or config.max_frames < 1 or config.line_width < 1:
-        raise ConfigError("preview max_width must be >= 16, max_frames >= 1 and line_width >= 1")
+    if config.max_width < 16 or config.max_frames < 1 or config.line_width < 1 or not 0 <= config.crf <= 51:
+        raise ConfigError("preview max_width must be >= 16, max_frames >= 1, line_width >= 1 and crf in [0, 51]")
     path = Path(path)
     if path.suffix.lower() not in (".mp4", ".gif"):
         raise ConfigError(f"preview video must end in .mp4 or .gif, got {path.name!r}")
@@ -114,35 +118,40 @@ def write_overlay_video(motion: Any, path: str | Path, video: str | Path | None 
         cap = cv2.VideoCapture(str(video))
         if not cap.isOpened():
             raise VideoError(f"cannot open the input video {str(video)!r} for the preview")
-    frames: list[np.ndarray] = []
-    writer = None
-    if path.suffix.lower() == ".mp4":
-        writer = cv2.VideoWriter(str(path.with_name(path.name + ".part.mp4")), cv2.VideoWriter_fourcc(*"mp4v"),
-                                 float(motion.fps), (out_w, out_h))
-        if not writer.isOpened():
-            raise VideoError(f"OpenCV cannot write an mp4v video at {str(path)!r}")
-    written = 0
+    frames = (_overlay_frame(cv2, cap, uv[i] * (sx, sy), front[i], f"{i + 1}/{uv.shape[0]}", out_w, out_h, config)
+              for i in range(n))
     try:
-        for i in range(n):
-            canvas = _background(cap, out_w, out_h, config)
-            _draw_skeleton(cv2, canvas, uv[i] * (sx, sy), front[i], config.line_width)
-            cv2.putText(canvas, f"{i + 1}/{uv.shape[0]}", (8, out_h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                        (255, 255, 255), 1, cv2.LINE_AA)
-            if writer is not None:
-                writer.write(canvas)
-            else:
-                frames.append(canvas[:, :, ::-1].copy())
-            written += 1
+        if path.suffix.lower() == ".mp4":
+            write_atomic(path, lambda tmp: _write_h264(frames, tmp, float(motion.fps), (out_w, out_h), config.crf))
+        else:
+            _write_gif([f[:, :, ::-1].copy() for f in frames], path, float(motion.fps))
+        return n
     finally:
         if cap is not None:
             cap.release()
-        if writer is not None:
-            writer.release()
-    if writer is not None:
-        path.with_name(path.name + ".part.mp4").replace(path)
-    else:
-        _write_gif(frames, path, float(motion.fps))
-    return written
+
+
+def _overlay_frame(cv2: Any, cap: Any, uv: np.ndarray, front: np.ndarray, label: str, w: int, h: int,
+                   config: PreviewConfig) -> np.ndarray:
+    canvas = _background(cap, w, h, config)
+    _draw_skeleton(cv2, canvas, uv, front, config.line_width)
+    cv2.putText(canvas, label, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    return canvas
+
+
+def _write_h264(frames: Any, path: Path, fps: float, size: tuple[int, int], crf: int) -> None:
+    """BGR frames of `size` (W, H, both even) -> H.264 yuv420p MP4 with faststart. PyAV's wheel brings its own
+    FFmpeg with libx264, so no system encoder is needed (OpenCV's mp4v does not play in browsers)."""
+    import av
+
+    with av.open(str(path), mode="w", format="mp4", options={"movflags": "+faststart"}) as container:
+        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        stream.width, stream.height = size
+        stream.pix_fmt = "yuv420p"
+        stream.options = {"crf": str(crf), "preset": "veryfast"}
+        for frame in frames:
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="bgr24")))
+        container.mux(stream.encode(None))
 
 
 def _background(cap: Any, w: int, h: int, config: PreviewConfig) -> np.ndarray:

@@ -139,10 +139,24 @@ function show(gltf, artifacts) {
 }
 
 let currentKey = null;
-async function download(artifact) {
+async function artifactUrl(artifact) { // artifacts need the X-API-Key header, so a <video src> cannot fetch them
   const buf = await api(`/v1/jobs/${encodeURIComponent(jobId)}/artifacts/${encodeURIComponent(artifact.name)}`,
     { key: currentKey, as: 'bytes' });
-  const url = URL.createObjectURL(new Blob([buf], { type: artifact.media_type }));
+  return URL.createObjectURL(new Blob([buf], { type: artifact.media_type }));
+}
+
+// overlay.mp4 (H.264), the skeleton over the input video, plays in a corner of the viewport.
+async function showOverlay(artifacts) {
+  const mp4 = artifacts.find((a) => a.name === 'overlay.mp4');
+  if (!mp4) return;
+  const video = document.getElementById('overlay');
+  video.src = await artifactUrl(mp4);
+  video.hidden = false;
+  video.play().catch(() => { /* autoplay refused: the controls still play it */ });
+}
+
+async function download(artifact) {
+  const url = await artifactUrl(artifact);
   const a = document.createElement('a');
   a.href = url;
   a.download = artifact.name;
@@ -166,6 +180,7 @@ async function main() {
         { key, as: 'bytes' });
       const gltf = await new GLTFLoader().parseAsync(bytes, '');
       show(gltf, list.items);
+      await showOverlay(list.items);
       return;
     } catch (err) {
       if (err.status === 401) { forgetKey(); key = await askForKey('That key was not accepted.'); continue; }
