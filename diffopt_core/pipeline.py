@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from diffopt_core.io.fbx import FbxConfig
     from diffopt_core.io.glb import GlbConfig
     from diffopt_core.prior import SDSConfig
-    from diffopt_core.video.track import TrackConfig
+    from diffopt_core.video.track import TrackConfig, TrackResult
 
 MEDIA_TYPES = {".npz": "application/x-npz", ".glb": "model/gltf-binary", ".bvh": "application/x-bvh",
                ".fbx": "application/octet-stream", ".json": "application/json", ".png": "image/png",
@@ -111,13 +111,13 @@ def write_artifact(out_dir: Path, name: str, write: Callable[[Path], Any]) -> Ar
 
 
 def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[PipelineProgress], None],
-                should_cancel: Callable[[], bool]) -> tuple[TrackBundle, TrackConfig | None]:
+                should_cancel: Callable[[], bool]) -> tuple[TrackBundle, TrackConfig | None, TrackResult | None]:
     if detect_input_kind(input_path) == "bundle":
         bundle = load_bundle(input_path)
         if options.fps is not None:
             bundle = dataclasses.replace(bundle, fps=float(options.fps))
-        return trim_bundle(bundle, options.trim_start_s, options.trim_end_s), None
-    from diffopt_core.video.track import track_config, track_video  # the video front-end: cv2, keypoint models
+        return trim_bundle(bundle, options.trim_start_s, options.trim_end_s), None, None
+    from diffopt_core.video.track import track_config, track_video_detailed  # the front-end: cv2, keypoint models
 
     def on_track(done: int, total: int) -> None:
         if should_cancel():
@@ -125,7 +125,18 @@ def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[Pi
         report(PipelineProgress("track", done / max(total, 1), done, total, total))
 
     config = track_config(fps=options.fps, trim_start_s=options.trim_start_s, trim_end_s=options.trim_end_s)
-    return track_video(input_path, config, on_progress=on_track), config
+    result = track_video_detailed(input_path, config, on_progress=on_track)
+    return result.bundle, config, result
+
+
+def _keep_track(out_dir: Path, result: TrackResult) -> list[ArtifactFile]:
+    """A video's track, kept beside the motion: bundle.npz (refit it with `diffopt fit`) and contact_sheet.png
+    (the tracked keypoints on a few frames, to check the track by eye)."""
+    from diffopt_core.io.bundle import save_bundle
+    from diffopt_core.video.contact_sheet import write_contact_sheet
+
+    return [write_artifact(out_dir, "bundle.npz", lambda p: save_bundle(result.bundle, p)),
+            write_artifact(out_dir, "contact_sheet.png", lambda p: write_contact_sheet(p, result.previews))]
 
 
 def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = PipelineOptions(),
@@ -133,7 +144,8 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
                  should_cancel: Callable[[], bool] | None = None,
                  on_report: Callable[[dict], None] | None = None,
                  body_dir: Path | None = None) -> list[ArtifactFile]:
-    """Run one job; returns the artifacts written into `out_dir` (motion.npz first). `body_dir` is the folder
+    """Run one job; returns the artifacts written into `out_dir` (motion.npz first; for a video input then its
+    track, bundle.npz and contact_sheet.png, written as soon as tracking ends). `body_dir` is the folder
     of installed body assets (default `body.model.DEFAULT_BODY_DIR`).
 
     Raises DiffoptError subclasses for bad input (BundleError, VideoError, ConfigError) and CancelledError when
@@ -159,7 +171,9 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
         if on_progress is not None:
             on_progress(dataclasses.replace(p, fraction=lo + (hi - lo) * min(max(p.fraction, 0.0), 1.0)))
 
-    bundle, track = _load_input(Path(input_path), options, report, cancel)
+    bundle, track, tracked = _load_input(Path(input_path), options, report, cancel)
+    kept = [] if tracked is None else _keep_track(out_dir, tracked)
+    track_summary = None if tracked is None else tracked.summary()
     prior = load_default_prior(SDSConfig())
     run = export_configs(RunConfig(options=options, track=track, sds=None if prior is None else prior.config,
                                    fit=fit_preset(options.preset, **{"foot_lock": options.foot_lock,
@@ -172,13 +186,14 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     motion = result.motion
     if on_report is not None:
         on_report(result.report)
-    artifacts = [write_artifact(out_dir, "motion.npz", lambda p: save_motion(motion, p))]
+    artifacts = [write_artifact(out_dir, "motion.npz", lambda p: save_motion(motion, p)), *kept]
     wanted = [e for e in EXPORTS if e in options.exports and e != "npz"]
     for i, export in enumerate(wanted):
         if cancel():
             raise CancelledError("canceled while writing the exports")
         report(PipelineProgress(f"export:{export}", i / len(wanted), i, len(wanted), frames))
-        artifacts.extend(_export(export, motion, result.report, out_dir, Path(input_path), run, body))
+        artifacts.extend(_export(export, motion, result.report, track_summary, out_dir, Path(input_path), run,
+                                 body))
     report(PipelineProgress("export:done", 1.0, len(wanted), len(wanted), frames))
     return artifacts
 
@@ -199,16 +214,19 @@ def export_configs(run: RunConfig) -> RunConfig:
     return dataclasses.replace(run, **changes)
 
 
-def write_report(out_dir: Path, run: RunConfig, fit_report: dict[str, Any]) -> ArtifactFile:
+def write_report(out_dir: Path, run: RunConfig, fit_report: dict[str, Any],
+                 track_summary: dict[str, Any] | None = None) -> ArtifactFile:
     """report.json, the one report of a job, `diffopt run` and `diffopt fit`: the input kind, the run's whole
-    config tree (`RunConfig.to_dict`) and the fit's own report."""
-    doc = {"input_kind": "bundle" if run.track is None else "video", "config": run.to_dict(), "fit": fit_report}
+    config tree (`RunConfig.to_dict`), the video track's summary (`TrackResult.summary`: camera class, share of
+    frames with a person, keypoint confidence, timings; null for a bundle input) and the fit's own report."""
+    doc = {"input_kind": "bundle" if run.track is None else "video", "config": run.to_dict(),
+           "track": track_summary, "fit": fit_report}
     text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)
     return write_artifact(Path(out_dir), "report.json", lambda p: p.write_text(text))
 
 
-def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_path: Path, run: RunConfig,
-            body: Any) -> list[ArtifactFile]:
+def _export(export: str, motion: Any, fit_report: dict, track_summary: dict | None, out_dir: Path,
+            input_path: Path, run: RunConfig, body: Any) -> list[ArtifactFile]:
     if export == "glb":
         from diffopt_core.io.glb import body_mesh_for, export_glb
         return [write_artifact(out_dir, "motion.glb",
@@ -224,7 +242,7 @@ def _export(export: str, motion: Any, fit_report: dict, out_dir: Path, input_pat
         return [write_artifact(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, run.bvh)),
                 write_artifact(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
     if export == "report":
-        return [write_report(out_dir, run, fit_report)]
+        return [write_report(out_dir, run, fit_report, track_summary)]
     if export == "previews":
         from diffopt_core.io.previews import plot_trajectory_png, write_overlay_video
         video = input_path if run.track is not None and run.options.trim_start_s is None else None

@@ -82,11 +82,13 @@ def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> N
     assert main(["fit", str(tmp_path / "in.npz"), "--out", str(tmp_path / "fit"), "--preset", "fast",
                  "--iters", "2", "1", "1", "--quiet"]) == 0
     run, fit = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("run", "fit"))
-    assert set(run) == set(fit) == {"input_kind", "config", "fit"} and run["input_kind"] == fit["input_kind"]
+    assert set(run) == set(fit) == {"input_kind", "config", "track", "fit"} and run["input_kind"] == fit["input_kind"]
+    assert run["track"] is None and fit["track"] is None
     assert set(run["config"]) == set(fit["config"]) == {"options", "track", "fit", "sds", "glb", "fbx", "bvh"}
     assert run["config"]["track"] is None and run["input_kind"] == "bundle"  # a bundle: nothing was tracked
     assert run["config"]["fit"] == fit["config"]["fit"] and run["config"]["fit"]["iters"] == iters
     assert run["config"]["sds"] == fit["config"]["sds"] and run["config"]["sds"]["t_max"] > 0
     assert run["config"]["bvh"]["sidecar"] is False and fit["config"]["bvh"] is None  # only what was written
     assert set(run["fit"]) == set(fit["fit"]) and run["fit"]["stages"]
+
 

@@ -139,8 +139,15 @@ def test_a_video_run_records_its_tracking_config(tmp_path: Path) -> None:
 
     options = PipelineOptions(preset="fast", fps=12.0, trim_end_s=1.0, exports=("report",),
                               fit_overrides={"iters": {"warmup": 2, "guidance": 1, "finetune": 1}})
-    run_pipeline(VIDEOS / "juggle_static.mp4", tmp_path, options)
+    artifacts = run_pipeline(VIDEOS / "juggle_static.mp4", tmp_path, options)
+    assert [a.name for a in artifacts] == ["motion.npz", "bundle.npz", "contact_sheet.png", "report.json"]
+    assert load_bundle(tmp_path / "bundle.npz").num_frames == 12  # the track itself, refittable
+    sheet = cv2.imread(str(tmp_path / "contact_sheet.png"))
+    assert sheet is not None and sheet.shape[0] > 100 and sheet.std() > 10
     report = json.loads((tmp_path / "report.json").read_text())
+    summary = report["track"]  # the tracking summary: camera class, share of frames with a person
+    assert summary["camera_motion"] in ("static", "near-static") and summary["camera_static"] is True
+    assert summary["person_share"] > 0.9 and summary["frames"] == 12 and summary["mean_keypoint_conf"] > 0.3
     track = report["config"]["track"]
     assert report["input_kind"] == "video" and report["config"]["options"]["fps"] == 12.0
     assert track["decode"]["fps"] == 12.0 and track["decode"]["end_s"] == 1.0  # the job's trim and rate
