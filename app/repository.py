@@ -33,10 +33,17 @@ def queue_position(session: Session, job: Job) -> int | None:
     return int(session.scalar(ahead) or 0)
 
 
+def eta_now(job: Job) -> float | None:
+    """The worker's estimate of the seconds left, less the time since it was written (a running job only)."""
+    if job.status != "running" or job.eta_s is None or job.heartbeat_at is None:
+        return None
+    return round(max(0.0, job.eta_s - (utcnow() - job.heartbeat_at).total_seconds()), 1)
+
+
 def to_read(session: Session, job: Job, with_position: bool = True) -> JobRead:
     error = JobError(code=job.error_code, message=job.error_message or "") if job.error_code else None
     return JobRead(
-        id=job.id, status=job.status, stage=job.stage, progress=round(100.0 * job.progress, 2),
+        id=job.id, status=job.status, stage=job.stage, progress=round(100.0 * job.progress, 2), eta_s=eta_now(job),
         frames=job.frames, queue_position=queue_position(session, job) if with_position else None,
         attempts=job.attempts, options=JobOptions(**job.options),
         input=InputRead(kind=job.input_kind, name=job.input_name, size=job.input_size, sha256=job.input_sha256,

@@ -23,7 +23,7 @@ JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
 
 JOB_EXAMPLE = {
     "id": "3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c", "status": "running", "stage": "fit:guidance", "progress": 42.5,
-    "frames": 180, "queue_position": None, "attempts": 1,
+    "eta_s": 81.3, "frames": 180, "queue_position": None, "attempts": 1,
     "options": {"body_model": SPEC.body_model, "preset": SPEC.preset, "fps": None, "trim_start_s": None,
                 "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock},
     "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
@@ -115,6 +115,8 @@ class JobRead(BaseModel):
     status: JobStatus
     stage: str | None
     progress: float = Field(ge=0, le=100)
+    eta_s: float | None = Field(None, ge=0, description="seconds left, estimated from the progress so far at the "
+                                "average rate of this attempt; null unless running, and in its first 1 % / 2 s")
     frames: int | None
     queue_position: int | None
     attempts: int

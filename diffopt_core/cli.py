@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from contextlib import AbstractContextManager, nullcontext
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -22,6 +23,41 @@ def body_dir_from_env() -> Path | None:
     environment variable the commands read; the core takes the folder as an argument."""
     value = os.environ.get("DIFFOPT_BODY_DIR")
     return Path(value) if value else None
+
+
+class ProgressBar:
+    """One console line for a long command: the stage (and its step), percent done, elapsed time and ETA. The ETA
+    is tqdm's at the average rate since the start (`smoothing=0`), the same estimate as the service's `eta_s`
+    (`pipeline.eta_seconds`)."""
+
+    FORMAT = "{desc:<22} {percentage:3.0f}%|{bar:20}| {elapsed} elapsed, ETA {remaining}"
+
+    def __init__(self, disable: bool = False) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=1000, desc="starting", bar_format=self.FORMAT, file=sys.stderr, smoothing=0,
+                         disable=disable)
+
+    def update(self, stage: str, fraction: float, step: int = 0, total: int = 0) -> None:
+        """Show `stage` (with `step`/`total` when total > 0) at `fraction` (0..1) of the whole command."""
+        self._bar.set_description_str(f"{stage} {step}/{total}" if total else stage, refresh=False)
+        self._bar.update(max(0, min(1000, round(1000 * fraction)) - self._bar.n))
+
+    def write(self, message: str) -> None:
+        """A line above the bar (warnings), without breaking it."""
+        self._bar.write(message, file=sys.stderr)
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+def console(verbose: bool) -> AbstractContextManager[None]:
+    """Where a command runs: the third party's log noise (TFLite, absl, protobuf) silenced unless `verbose`."""
+    if verbose:
+        return nullcontext()
+    from diffopt_core.runtime import quiet_console
+
+    return quiet_console()
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:

@@ -86,6 +86,15 @@ class PipelineProgress:
     frames: int | None = None
 
 
+def eta_seconds(elapsed_s: float, fraction: float, min_fraction: float = 0.01, min_elapsed_s: float = 2.0
+                ) -> float | None:
+    """Seconds left at the average rate since the start, elapsed x (1 - f) / f (the CLI's progress bar shows the
+    same estimate); None while fewer than `min_fraction` of the work and `min_elapsed_s` are done (too early)."""
+    if fraction < min_fraction or elapsed_s < min_elapsed_s:
+        return None
+    return elapsed_s * (1.0 - min(fraction, 1.0)) / fraction
+
+
 def trim_bundle(bundle: TrackBundle, start_s: float | None, end_s: float | None) -> TrackBundle:
     """Frames with start_s <= t < end_s (t = index / fps); at least 2 frames must remain."""
     if start_s is None and end_s is None:

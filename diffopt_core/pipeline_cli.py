@@ -1,13 +1,13 @@
 """`diffopt run INPUT --out DIR`: track (for a video), fit and export, the pipeline the service's worker runs.
 
-Prints the progress and the fit's warnings to stderr and the written artifacts to stdout; report.json (when
+Shows a progress bar (stage, percent, elapsed time, ETA) and the fit's warnings on stderr, with the keypoint
+model's own log noise silenced unless --verbose, and prints the written artifacts to stdout; report.json (when
 exported) records the run's whole configuration (`pipeline.RunConfig`).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from diffopt_core.body.canonical import BODY_MODEL_NAME
@@ -41,26 +41,24 @@ def run_options(args: argparse.Namespace) -> PipelineOptions:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from diffopt_core.cli import body_dir_from_env  # noqa: PLC0415
-    from diffopt_core.pipeline import PipelineProgress, run_pipeline  # noqa: PLC0415
+    from diffopt_core.cli import ProgressBar, body_dir_from_env, console  # noqa: PLC0415
+    from diffopt_core.pipeline import run_pipeline  # noqa: PLC0415
     from diffopt_core.runtime import set_threads  # noqa: PLC0415
 
     set_threads(args.threads)
     options = run_options(args)
+    with console(args.verbose):
+        bar = ProgressBar()
 
-    last = {"stage": "", "fraction": -1.0}
+        def warn(report: dict) -> None:
+            for w in report.get("warnings", []):
+                bar.write(f"warning: {w}")
 
-    def progress(p: PipelineProgress) -> None:
-        if p.stage != last["stage"] or p.fraction - last["fraction"] >= 0.02:
-            last.update(stage=p.stage, fraction=p.fraction)
-            print(f"[{p.fraction * 100:5.1f}%] {p.stage} {p.step}/{p.total}", file=sys.stderr, flush=True)
-
-    def warn(report: dict) -> None:
-        for w in report.get("warnings", []):
-            print(f"warning: {w}", file=sys.stderr, flush=True)
-
-    artifacts = run_pipeline(args.input, args.out, options, on_progress=progress, on_report=warn,
-                             body_dir=body_dir_from_env())
+        try:
+            artifacts = run_pipeline(args.input, args.out, options, body_dir=body_dir_from_env(), on_report=warn,
+                                     on_progress=lambda p: bar.update(p.stage, p.fraction, p.step, p.total))
+        finally:
+            bar.close()
     for a in artifacts:
         print(a.path)
     return 0

@@ -1,12 +1,17 @@
-"""Process state belongs to the caller: torch's thread count and its global random generator.
+"""Process state belongs to the caller: torch's thread count, its global random generator, and the console.
 
 Library functions (`fit`, the training loops) take what they need as arguments and leave the process as they
 found it: `seeded` draws from torch's global generator under a seed and restores the caller's generator after.
-Entry points (the CLIs, the worker) choose the thread count, once, with `set_threads`.
+Entry points (the CLIs, the worker) choose the thread count, once, with `set_threads`, and whether the third
+party's log noise reaches the console (`quiet_python_noise`, `quiet_console`).
 """
 
 from __future__ import annotations
 
+import logging
+import os
+import sys
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -42,3 +47,42 @@ def seeded(seed: int) -> Iterator[None]:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield
+
+
+def quiet_python_noise() -> None:
+    """Silence the Python-level warnings of the keypoint model's libraries: protobuf's deprecation UserWarning
+    (`SymbolDatabase.GetPrototype() is deprecated`) and absl's Python logger below ERROR."""
+    warnings.filterwarnings("ignore", message=r"SymbolDatabase\.GetPrototype\(\) is deprecated", category=UserWarning)
+    logging.getLogger("absl").setLevel(logging.ERROR)
+
+
+@contextmanager
+def quiet_console() -> Iterator[None]:
+    """Inside the block, what native code writes to file descriptor 2 goes to /dev/null: TFLite's "Created
+    TensorFlow Lite XNNPACK delegate" line and absl's C++ warnings (MediaPipe writes them there directly; no
+    environment variable of theirs silences them). Python's `sys.stderr` (progress bars, warnings, errors) keeps
+    writing to the console through a duplicate of the descriptor. Also `quiet_python_noise()`. For a command
+    line's run only: in a process whose logging handlers write to descriptor 2 (a Celery worker) it would hide
+    them too."""
+    quiet_python_noise()
+    try:
+        ours = sys.stderr.fileno() == 2
+    except (AttributeError, OSError, ValueError):  # a captured stream (pytest's capsys) is not descriptor 2
+        ours = False
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    console = sys.stderr
+    if ours:
+        sys.stderr = os.fdopen(os.dup(saved), "w", buffering=1, encoding=console.encoding, errors="backslashreplace")
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        if ours:
+            sys.stderr.flush()
+        os.dup2(saved, 2)
+        if ours:
+            sys.stderr.close()
+            sys.stderr = console
+        os.close(saved)
+        os.close(devnull)

@@ -28,6 +28,7 @@ from viewer_assets import crawl
 from app.viewer.routes import VENDOR_DIR, router
 from diffopt_core.body.canonical import JOINT_NAMES
 from diffopt_core.io.glb import export_glb
+from diffopt_core.io.previews import PreviewConfig, write_overlay_video
 
 KEY = "test-key-123"
 JOB = "0123456789abcdef0123456789abcdef"
@@ -70,6 +71,11 @@ const [, , url, out, exe, flags] = process.argv;
   await page.waitForTimeout(300);
   await page.locator('#viewport canvas').screenshot({ path: out + '/c.png' });
   const status = await page.textContent('#status');
+  const formOnJobPage = await page.evaluate(() => document.getElementById('key-form').checkVisibility());
+  await page.waitForFunction(() => document.getElementById('overlay').readyState >= 2, null, { timeout: 20000 });
+  const overlay = await page.evaluate(() => { const v = document.getElementById('overlay');
+    return { readyState: v.readyState, width: v.videoWidth, height: v.videoHeight, duration: v.duration,
+             error: v.error ? v.error.code : null, visible: v.checkVisibility() }; });
   // The jobs page in a fresh tab (no stored key): the form asks for it, refuses a wrong one, lists with the right one.
   const list = await browser.newPage();
   list.on('pageerror', (e) => errors.push(String(e)));
@@ -81,10 +87,12 @@ const [, , url, out, exe, flags] = process.argv;
   await list.fill('#key-input', url.split('#key=')[1]);
   await list.click('#key-form button');
   await list.waitForSelector('#jobs tbody tr', { timeout: 20000 });
+  const formAfterKey = await list.evaluate(() => document.getElementById('key-form').checkVisibility());
   const rows = await list.locator('#jobs tbody tr').count();
   const link = await list.getAttribute('#jobs tbody tr a', 'href');
   await browser.close();
-  console.log(JSON.stringify({ errors, running, state1, paused, stillPaused, scrubbed, positions, status, rows, link }));
+  console.log(JSON.stringify({ errors, running, state1, paused, stillPaused, scrubbed, positions, status, rows, link,
+                               overlay, formAfterKey, formOnJobPage }));
 })().catch((e) => { console.error(String(e)); process.exit(3); });
 """
 
@@ -97,7 +105,7 @@ def _job_body(status: str = "succeeded") -> dict:
             "links": {}}
 
 
-def _service(glb: bytes) -> FastAPI:
+def _service(glb: bytes, overlay: bytes | None = None) -> FastAPI:
     """The service's job endpoints as the page sees them; the job reports `running` on its first poll."""
     app = FastAPI()
     app.include_router(router)
@@ -119,18 +127,22 @@ def _service(glb: bytes) -> FastAPI:
             raise HTTPException(status_code=404, detail="no such job")
         polls["n"] += 1
         if polls["n"] == 1:
-            return {**_job_body("running"), "stage": "fit:warmup", "progress": 42.0}
+            return {**_job_body("running"), "stage": "fit:warmup", "progress": 42.0, "eta_s": 75.4}
         return _job_body()
 
     @app.get("/v1/jobs/{job_id}/artifacts")
     def artifacts(job_id: str, x_api_key: str | None = Header(None)) -> dict:
         check(x_api_key)
-        return {"items": [{"name": "motion.glb", "media_type": "model/gltf-binary", "size": len(glb), "sha256": "0",
-                           "etag": '"0"', "url": f"/v1/jobs/{job_id}/artifacts/motion.glb"}]}
+        files = {"motion.glb": ("model/gltf-binary", glb), "overlay.mp4": ("video/mp4", overlay)}
+        return {"items": [{"name": name, "media_type": media, "size": len(data), "sha256": "0", "etag": '"0"',
+                           "url": f"/v1/jobs/{job_id}/artifacts/{name}"}
+                          for name, (media, data) in files.items() if data is not None]}
 
     @app.get("/v1/jobs/{job_id}/artifacts/{name}")
     def artifact(job_id: str, name: str, x_api_key: str | None = Header(None)) -> Response:
         check(x_api_key)
+        if name == "overlay.mp4" and overlay is not None:
+            return Response(overlay, media_type="video/mp4")
         return Response(glb, media_type="model/gltf-binary")
 
     return app
@@ -203,7 +215,9 @@ def test_headless_chromium_shows_the_animated_figure(tmp_path: Path) -> None:
     assert node and (REPO / "node_modules" / "playwright-core").is_dir(), "needs Node.js and `npm ci`"
     glb = tmp_path / "motion.glb"
     export_glb(real_motion(), glb)
-    base, server = _serve(_service(glb.read_bytes()))
+    overlay = tmp_path / "overlay.mp4"
+    write_overlay_video(real_motion(), overlay, config=PreviewConfig(max_width=320, max_frames=60))
+    base, server = _serve(_service(glb.read_bytes(), overlay.read_bytes()))
     try:
         proc = subprocess.run([node, "-e", _SHOT_JS, str(REPO), f"{base}/v1/jobs/{JOB}/view#key={KEY}", str(tmp_path),
                                CHROMIUM, json.dumps(CHROMIUM_FLAGS)], capture_output=True, text=True, timeout=150,
@@ -213,7 +227,7 @@ def test_headless_chromium_shows_the_animated_figure(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert result["errors"] == [], result["errors"]
-    assert result["running"] == {"progress": 42, "stage": "fit:warmup", "message": "running: 42 %",
+    assert result["running"] == {"progress": 42, "stage": "fit:warmup", "message": "running: 42 %, about 75 s left",
                                  "keyInUrl": False}
     assert result["state1"]["ready"] and result["state1"]["frames"] == 150
     assert abs(result["state1"]["duration"] - 149 / 30) < 1e-3
@@ -231,6 +245,11 @@ def test_headless_chromium_shows_the_animated_figure(tmp_path: Path) -> None:
     centre = -m.cam_R[i].T @ m.cam_t[i]
     assert np.abs(np.array(result["positions"]["camera"]) - centre).max() < 0.05
     assert result["rows"] == 1 and result["link"].endswith(f"/v1/jobs/{JOB}/view")
+    assert result["formAfterKey"] is False and result["formOnJobPage"] is False, "the key form hides once accepted"
+    # overlay.mp4 (H.264) decodes in Chromium: a frame is there (HAVE_CURRENT_DATA) at the encoded size.
+    ov = result["overlay"]
+    assert ov["readyState"] >= 2 and ov["error"] is None and ov["visible"], ov
+    assert ov["width"] == 320 and abs(ov["duration"] - 60 / 30) < 0.1, ov
     a = cv2.imread(str(tmp_path / "a.png"))
     b = cv2.imread(str(tmp_path / "b.png"))
     assert a is not None and a.shape[0] > 100

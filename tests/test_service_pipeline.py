@@ -12,7 +12,7 @@ from conftest import bundle_bytes
 from diffopt_core.errors import ConfigError, MissingToolError
 from diffopt_core.io.bundle import load_bundle
 from diffopt_core.jobspec import PipelineOptions, detect_input_kind
-from diffopt_core.pipeline import run_pipeline, trim_bundle, write_artifact
+from diffopt_core.pipeline import eta_seconds, run_pipeline, trim_bundle, write_artifact
 
 
 def test_kind_is_told_by_content_not_name(tmp_path: Path, shared_data: Path) -> None:
@@ -92,3 +92,8 @@ def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> N
     assert set(run["fit"]) == set(fit["fit"]) and run["fit"]["stages"]
 
 
+
+def test_time_left_is_the_average_rate_and_unknown_at_first() -> None:
+    assert eta_seconds(30.0, 0.25) == pytest.approx(90.0)  # a quarter in 30 s: three quarters in 90 s
+    assert eta_seconds(100.0, 1.0) == 0.0
+    assert eta_seconds(1.0, 0.5) is None and eta_seconds(60.0, 0.001) is None  # too early to tell

@@ -1,5 +1,5 @@
 """The worker's job-state rules on a migrated SQLite database: claiming, lost-worker detection, the attempt cap,
-the reaper, and removal of inputs when jobs end."""
+the reaper, removal of inputs when jobs end, and the time-left estimate the heartbeat writes."""
 
 from __future__ import annotations
 
@@ -8,10 +8,13 @@ import os
 import time
 from pathlib import Path
 
+import pytest
 from kombu import Connection
 
 from app.auth import create_key
+from app.repository import to_read
 from conftest import service_settings
+from diffopt_core.pipeline import eta_seconds
 from service.db.models import ApiKey, Job, utcnow
 from service.db.session import session_scope
 from service.storage import LocalUploadStore
@@ -164,3 +167,24 @@ def test_a_lost_job_is_sent_once_and_consumed_messages_leave_the_broker(tmp_path
     engine.dispose()
     send_job(settings, lost)  # one of the two queued jobs has a message again (a shutdown put it back): one more
     assert recover_lost(settings)["woken"] == 1 and queue_size(settings) == 2
+
+
+def test_the_heartbeat_writes_the_time_left_that_the_api_counts_down_and_an_ended_job_drops(
+        tmp_path: Path, sqlite_url: str) -> None:
+    settings = service_settings(tmp_path, sqlite_url)
+    job_id = add_job(sqlite_url)
+    with session_scope(sqlite_url) as s:
+        assert jobstate.claim(s, job_id, settings) is not None
+        assert to_read(s, s.get(Job, job_id)).eta_s is None  # nothing measured yet
+    with session_scope(sqlite_url) as s:  # a quarter done in 30 s: 90 s to go at that rate
+        assert jobstate.heartbeat(s, job_id, "fit:warmup", 0.25, 12, eta_seconds(30.0, 0.25)) == (True, False)
+    with session_scope(sqlite_url) as s:
+        job = s.get(Job, job_id)
+        assert job.eta_s == pytest.approx(90.0)
+        job.heartbeat_at = utcnow() - dt.timedelta(seconds=10)  # read 10 s after the heartbeat wrote it
+        assert to_read(s, job).eta_s == pytest.approx(80.0, abs=0.5)
+    with session_scope(sqlite_url) as s:
+        assert jobstate.finish(s, job_id, "succeeded")
+    with session_scope(sqlite_url) as s:
+        job = s.get(Job, job_id)
+        assert job.eta_s is None and to_read(s, job).eta_s is None

@@ -5,6 +5,9 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -123,6 +126,24 @@ def test_cli_track_bad_video(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     junk.write_bytes(b"\x00" * 1000)
     assert main(["track", str(junk), "--out", str(tmp_path / "b.npz")]) == 2
     assert "not a readable video" in capsys.readouterr().err
+
+
+NOISE = ("XNNPACK", "absl::InitializeLog", "W0000", "GetPrototype")
+"""What TFLite, absl (C++) and protobuf print while MediaPipe runs."""
+
+
+@pytest.mark.slow
+def test_the_console_shows_a_bar_with_an_eta_and_no_third_party_noise_unless_verbose(tmp_path: Path) -> None:
+    """Fresh processes: the native libraries print their lines once per process, so an earlier test in this one
+    could hide them."""
+    cmd = [sys.executable, "-m", "diffopt_core.cli", "track", str(VIDEOS / "juggle_static.mp4"), "--end", "0.5",
+           "--fps", "10", "--out", str(tmp_path / "b.npz")]
+    quiet, verbose = (subprocess.run(cmd + extra, capture_output=True, text=True, timeout=300, check=True)
+                      for extra in ([], ["--verbose"]))
+    assert [w for w in NOISE if w in verbose.stderr], "the check must see the noise it silences"
+    assert [w for w in NOISE if w in quiet.stderr] == [], quiet.stderr
+    assert re.search(r"track 5/5 +100%\|.*\| 00:\d\d elapsed, ETA 00:00", quiet.stderr), quiet.stderr
+    assert json.loads(quiet.stdout)["frames"] == 5  # stdout stays the summary alone
 
 
 def test_unshipped_model_is_refused() -> None:

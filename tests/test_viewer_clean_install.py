@@ -1,9 +1,10 @@
 """The README's first command on a clean clone: the install alone serves a working viewer.
 
 The repository is cloned (what is committed, nothing ignored or built here), a fresh virtual environment gets
-`pip install '.[video]'` (not editable, so what is served is the package data a wheel ships), and
-`diffopt serve --workers 0` from that environment answers the job page, the jobs page and every script,
-stylesheet and module they load (`viewer_assets.crawl`) with 200. No npm, no node_modules.
+the README's `pip install -e '.[video]'`, and `diffopt serve --workers 0` from that environment answers the job
+page, the jobs page and every script, stylesheet and module they load (`viewer_assets.crawl`) with 200. No npm,
+no node_modules. A wheel built from the clone carries the same files (package data), so a non-editable install
+serves them too.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import socket
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import httpx
@@ -42,13 +44,13 @@ def test_the_readme_install_on_a_clean_clone_serves_every_viewer_asset(tmp_path:
     _run(["git", "clone", "-q", "--no-hardlinks", str(REPO_ROOT), str(clone)], tmp_path, 120)
     assert not (clone / "node_modules").exists()
     _run([sys.executable, "-m", "venv", str(venv)], tmp_path, 120)
-    _run([str(venv / "bin" / "pip"), "install", "-q", "--disable-pip-version-check", ".[video]"], clone, 1500)
+    _run([str(venv / "bin" / "pip"), "install", "-q", "--disable-pip-version-check", "-e", ".[video]"], clone, 1500)
     env = {k: v for k, v in os.environ.items()
            if not k.startswith(("DIFFOPT_", "PYTHON", "VIRTUAL_ENV")) and k not in ("DATABASE_URL", "BROKER_URL")}
     env["DIFFOPT_DATA_DIR"] = str(tmp_path / "data")
     where = _run([str(venv / "bin" / "python"), "-c", "import app.viewer.routes as r; print(r.STATIC_DIR)"],
                  tmp_path, 60, env).strip()
-    assert "site-packages" in where, f"the viewer must come from the install, not the clone: {where}"
+    assert Path(where) == clone / "app" / "viewer" / "static", f"the viewer must come from the clone: {where}"
 
     port, log = _free_port(), (tmp_path / "serve.log").open("wb")
     serve = subprocess.Popen([str(venv / "bin" / "diffopt"), "serve", "--port", str(port), "--workers", "0"],
@@ -80,3 +82,18 @@ def test_the_readme_install_on_a_clean_clone_serves_every_viewer_asset(tmp_path:
     assert any(p.endswith("/vendor/addons/loaders/GLTFLoader.js") for p in assets)
     assert len([p for p in assets if p.endswith(".js")]) == 9
     assert licence.status_code == 200 and "MIT License" in licence.text
+
+
+def test_the_wheel_ships_the_viewer_and_three_js(tmp_path: Path) -> None:
+    clone = tmp_path / "clone"
+    _run(["git", "clone", "-q", "--no-hardlinks", str(REPO_ROOT), str(clone)], tmp_path, 120)
+    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist"),
+          str(clone)], tmp_path, 600)
+    wheel = next((tmp_path / "dist").glob("diffopt-*.whl"))
+    names = set(zipfile.ZipFile(wheel).namelist())
+    static = "app/viewer/static/"
+    expected = {"job.html", "jobs.html", "job.js", "jobs.js", "api.js", "viewer.css", "vendor/LICENSE",
+                "vendor/VERSION", "vendor/three.module.js", "vendor/three.core.js",
+                "vendor/addons/loaders/GLTFLoader.js", "vendor/addons/controls/OrbitControls.js",
+                "vendor/addons/utils/BufferGeometryUtils.js", "vendor/addons/utils/SkeletonUtils.js"}
+    assert {static + n for n in expected} <= names, sorted({static + n for n in expected} - names)

@@ -55,7 +55,7 @@ def lost_message(attempts: int, limit: int) -> str:
 
 def end_job(session: Session, job: Job, status: str, code: str | None, message: str | None) -> None:
     job.status, job.error_code, job.error_message, job.finished_at = status, code, message, utcnow()
-    job.worker_pid = None
+    job.worker_pid, job.eta_s = None, None
 
 
 def claim(session: Session, job_id: str, settings: WorkerSettings) -> Claim | None:
@@ -77,7 +77,8 @@ def claim(session: Session, job_id: str, settings: WorkerSettings) -> Claim | No
     won = session.execute(
         update(Job).where(Job.id == job_id, Job.status == job.status, Job.attempts == job.attempts)
         .values(status="running", attempts=attempt, started_at=now, heartbeat_at=now, worker_host=HOST,
-                worker_pid=os.getpid(), stage="starting", progress=0.0, error_code=None, error_message=None)
+                worker_pid=os.getpid(), stage="starting", progress=0.0, eta_s=None, error_code=None,
+                error_message=None)
     ).rowcount
     session.commit()
     if not won:
@@ -106,9 +107,10 @@ def _mine(job_id: str):  # noqa: ANN202
     return (Job.id == job_id, Job.status == "running", Job.worker_host == HOST, Job.worker_pid == os.getpid())
 
 
-def heartbeat(session: Session, job_id: str, stage: str | None, fraction: float, frames: int | None) -> tuple[bool, bool]:
-    """Write progress; returns (still ours, cancel requested)."""
-    values = {"heartbeat_at": utcnow(), "progress": min(max(fraction, 0.0), 1.0)}
+def heartbeat(session: Session, job_id: str, stage: str | None, fraction: float, frames: int | None,
+              eta_s: float | None = None) -> tuple[bool, bool]:
+    """Write progress and the estimate of the seconds left; returns (still ours, cancel requested)."""
+    values = {"heartbeat_at": utcnow(), "progress": min(max(fraction, 0.0), 1.0), "eta_s": eta_s}
     if stage:
         values["stage"] = stage
     if frames:

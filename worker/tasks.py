@@ -12,6 +12,7 @@ import logging
 import shutil
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 from celery.exceptions import SoftTimeLimitExceeded
@@ -19,6 +20,7 @@ from sqlalchemy.exc import OperationalError
 
 from diffopt_core.errors import CancelledError, DiffoptError
 from diffopt_core.jobspec import PipelineOptions
+from diffopt_core.pipeline import eta_seconds
 from service.db.session import get_sessionmaker
 from service.queue import TASK_NAME
 from service.storage import make_upload_store
@@ -31,7 +33,8 @@ log = logging.getLogger("diffopt.worker")
 
 
 class Heartbeat(threading.Thread):
-    """Writes the latest progress and the heartbeat every interval; reads the cancel flag back."""
+    """Writes the latest progress, the estimate of the time left and the heartbeat every interval; reads the
+    cancel flag back."""
 
     def __init__(self, settings: WorkerSettings, job_id: str) -> None:
         super().__init__(name=f"heartbeat-{job_id[:8]}", daemon=True)
@@ -41,6 +44,7 @@ class Heartbeat(threading.Thread):
         self.cancel = threading.Event()
         self.lost = False
         self._halt = threading.Event()
+        self._started = time.monotonic()
 
     def update(self, progress: object) -> None:
         self.stage = getattr(progress, "stage", self.stage)
@@ -50,7 +54,8 @@ class Heartbeat(threading.Thread):
     def beat(self) -> None:
         session = get_sessionmaker(self.settings.resolved_database_url)()
         try:
-            ours, cancel = jobstate.heartbeat(session, self.job_id, self.stage, self.fraction, self.frames)
+            ours, cancel = jobstate.heartbeat(session, self.job_id, self.stage, self.fraction, self.frames,
+                                              eta_seconds(time.monotonic() - self._started, self.fraction))
         finally:
             session.close()
         if not ours:

@@ -9,17 +9,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
 
 
 def add_video_options(p: argparse.ArgumentParser) -> None:
-    """--start, --end and --fps: the part of a video to use and its output frame rate (`track` and `run`)."""
+    """--start, --end and --fps: the part of a video to use and its output frame rate; --verbose (`track`, `run`)."""
     p.add_argument("--start", type=float, default=None, metavar="S", help="first second to use")
     p.add_argument("--end", type=float, default=None, metavar="S", help="last second to use (exclusive)")
     p.add_argument("--fps", type=float, default=None, help="output frame rate (default: the file's)")
+    p.add_argument("--verbose", action="store_true",
+                   help="show the keypoint model's own log output (TFLite, absl, protobuf), silenced by default")
 
 
 def register_track(subparsers: argparse._SubParsersAction) -> None:
@@ -42,6 +43,7 @@ def register_track(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _track(args: argparse.Namespace) -> int:
+    from diffopt_core.cli import ProgressBar, console  # noqa: PLC0415
     from diffopt_core.io.bundle import save_bundle  # noqa: PLC0415
     from diffopt_core.video.decode import DecodeConfig  # noqa: PLC0415
     from diffopt_core.video.gravity import GravityConfig  # noqa: PLC0415
@@ -59,13 +61,13 @@ def _track(args: argparse.Namespace) -> int:
         raise ConfigError(f"--out {args.out} must end in .npz")
     args.out.parent.mkdir(parents=True, exist_ok=True)
 
-    def progress(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            print(f"\rtrack: frame {done}/{total}", end="", file=sys.stderr, flush=True)
-
-    result = track_video_detailed(args.video, config, on_progress=progress)
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
+    with console(args.verbose):
+        bar = ProgressBar()
+        try:
+            result = track_video_detailed(args.video, config,
+                                          on_progress=lambda done, total: bar.update("track", done / total, done, total))
+        finally:
+            bar.close()
     save_bundle(result.bundle, args.out)
     summary = result.summary()
     summary["bundle"] = str(args.out)

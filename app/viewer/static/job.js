@@ -21,7 +21,8 @@ async function waitForJob(key) {
       message(job.error ? `${job.status}: ${job.error.message}` : job.status);
       return null;
     }
-    message(`${job.status}: ${Math.round(job.progress || 0)} %`);
+    const eta = job.eta_s == null ? '' : `, about ${job.eta_s < 90 ? `${Math.round(job.eta_s)} s` : `${Math.round(job.eta_s / 60)} min`} left`;
+    message(`${job.status}: ${Math.round(job.progress || 0)} %${eta}`);
     await new Promise((r) => setTimeout(r, 2000));
   }
 }
