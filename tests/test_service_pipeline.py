@@ -97,3 +97,24 @@ def test_time_left_is_the_average_rate_and_unknown_at_first() -> None:
     assert eta_seconds(30.0, 0.25) == pytest.approx(90.0)  # a quarter in 30 s: three quarters in 90 s
     assert eta_seconds(100.0, 1.0) == 0.0
     assert eta_seconds(1.0, 0.5) is None and eta_seconds(60.0, 0.001) is None  # too early to tell
+
+
+def test_diffopt_run_shows_stage_elapsed_and_eta_and_the_warnings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """The command line's wiring of the pipeline's callbacks: one bar on stderr, the artifacts alone on stdout."""
+    import diffopt_core.pipeline as pipeline
+    from diffopt_core.cli import main
+    from diffopt_core.pipeline import ArtifactFile, PipelineProgress
+
+    def fake(input_path, out_dir, options, on_progress=None, on_report=None, **_):  # noqa: ANN001, ANN003, ANN202
+        for i in range(1, 5):
+            on_progress(PipelineProgress("fit:warmup", i / 4, i, 4))
+        on_report({"warnings": ["the camera barely moves"]})
+        return [ArtifactFile("motion.npz", Path(out_dir) / "motion.npz", "application/x-npz")]
+
+    monkeypatch.setattr(pipeline, "run_pipeline", fake)
+    assert main(["run", str(tmp_path / "in.npz"), "--out", str(tmp_path / "out"), "--threads", "1"]) == 0
+    out, err = capsys.readouterr()
+    assert out.strip() == str(tmp_path / "out" / "motion.npz")
+    assert "warning: the camera barely moves" in err
+    assert "fit:warmup 4/4" in err and "100%" in err and "elapsed, ETA" in err
