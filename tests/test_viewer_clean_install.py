@@ -23,7 +23,6 @@ import pytest
 from conftest import REPO_ROOT
 from viewer_assets import crawl
 
-pytestmark = pytest.mark.slow
 JOB = "0123456789abcdef0123456789abcdef"
 
 
@@ -39,6 +38,7 @@ def _run(cmd: list[str], cwd: Path, timeout: float, env: dict | None = None) -> 
     return proc.stdout
 
 
+@pytest.mark.slow  # 242 s with a warm pip cache: the install is most of it
 def test_the_readme_install_on_a_clean_clone_serves_every_viewer_asset(tmp_path: Path) -> None:
     clone, venv = tmp_path / "clone", tmp_path / "venv"
     _run(["git", "clone", "-q", "--no-hardlinks", str(REPO_ROOT), str(clone)], tmp_path, 120)

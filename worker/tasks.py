@@ -99,9 +99,10 @@ def run_job(self, job_id: str) -> str:  # noqa: ANN001
 
 
 def execute(settings: WorkerSettings, claim: jobstate.Claim) -> str:
-    from diffopt_core.runtime import set_threads  # torch: loaded only where a job runs
+    from diffopt_core.runtime import quiet_python_noise, set_threads  # torch: loaded only where a job runs
 
     set_threads(settings.torch_threads, inter_op=1)
+    quiet_python_noise()  # protobuf's deprecation warning and absl's Python logger (fd 2 is the worker's log)
     store = make_upload_store(settings)
     beat = Heartbeat(settings, claim.job_id)
     beat.start()
