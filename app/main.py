@@ -5,6 +5,7 @@ Refuses to start on a database that is not at the latest Alembic revision (it ne
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -12,6 +13,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app import metrics
+from app.auth import KeyCache
 from app.nul_guard import NulGuardMiddleware
 from app.problems import install_handlers
 from app.request_id import RequestIdMiddleware
@@ -34,12 +36,17 @@ def create_app(settings: ApiSettings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # The ~140k objects of the imports (FastAPI, SQLAlchemy, NumPy, OpenCV...) live as long as the process:
+        # moved out of the collector's reach, a full collection stops costing 100+ ms (a stall of every poll).
+        gc.collect()
+        gc.freeze()
         yield
 
     app = FastAPI(title="DiffOpt job service", version=__version__, description=DESCRIPTION, lifespan=lifespan,
                   openapi_tags=[{"name": "jobs"}, {"name": "artifacts"}, {"name": "health"}])
     app.state.settings = settings
     app.state.store = make_upload_store(settings)
+    app.state.key_cache = KeyCache(settings.key_cache_ttl_s)
     install_handlers(app)
     app.add_middleware(NulGuardMiddleware)  # innermost of the three: metrics count its 400s
     app.add_middleware(metrics.MetricsMiddleware)

@@ -7,14 +7,15 @@ import binascii
 import datetime as dt
 import json
 import re
+from collections.abc import Sequence
 
-from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy import Connection, Row, and_, bindparam, case, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.problems import NotFound, Unprocessable
 from app.schemas import (ArtifactRead, InputRead, JobError, JobOptions, JobRead, WebhookDeliveryRead,
                          WebhookRead)
-from service.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, utcnow
+from service.db.models import ACTIVE_STATUSES, ApiKey, Artifact, Job, WebhookDelivery, utcnow
 
 
 JOB_ID_RE = re.compile(r"[0-9a-f]{32}")
@@ -25,34 +26,64 @@ def job_url(job_id: str) -> str:
 
 
 def queue_position(session: Session, job: Job) -> int | None:
+    """Queued jobs ahead of `job` (None unless it is queued): a range scan of ix_jobs_status_created (status,
+    created_at <= the job's), so it costs the queued jobs ahead, not the table; the id only breaks equal times."""
     if job.status != "queued":
         return None
     ahead = select(func.count()).select_from(Job).where(
-        Job.status == "queued", or_(Job.created_at < job.created_at,
-                                    and_(Job.created_at == job.created_at, Job.id < job.id)))
+        Job.status == "queued", Job.created_at <= job.created_at,
+        or_(Job.created_at < job.created_at, Job.id < job.id))
     return int(session.scalar(ahead) or 0)
 
 
 def to_read(session: Session, job: Job, with_position: bool = True) -> JobRead:
+    position = queue_position(session, job) if with_position else None
+    return job_read(job, position, job.webhook_deliveries if job.callback_url else ())
+
+
+def job_read(job: Job | Row, position: int | None, deliveries: Sequence[WebhookDelivery | Row]) -> JobRead:
+    """The JSON of a job, from its ORM object or a row of the jobs table (same attribute names)."""
     error = JobError(code=job.error_code, message=job.error_message or "") if job.error_code else None
     return JobRead(
         id=job.id, status=job.status, stage=job.stage, progress=round(100.0 * job.progress, 2),
-        frames=job.frames, queue_position=queue_position(session, job) if with_position else None,
+        frames=job.frames, queue_position=position,
         attempts=job.attempts, options=JobOptions(**job.options),
         input=InputRead(kind=job.input_kind, name=job.input_name, size=job.input_size, sha256=job.input_sha256,
                         info=job.input_info),
         error=error, created_at=job.created_at, started_at=job.started_at, finished_at=job.finished_at,
-        webhook=webhook_read(job), links={"self": job_url(job.id), "artifacts": job_url(job.id) + "/artifacts",
-               "cancel": job_url(job.id) + "/cancel"})
+        webhook=webhook_read(job, deliveries), links={"self": job_url(job.id),
+                                                      "artifacts": job_url(job.id) + "/artifacts",
+                                                      "cancel": job_url(job.id) + "/cancel"})
 
 
-def webhook_read(job: Job) -> WebhookRead | None:
+def webhook_read(job: Job | Row, deliveries: Sequence[WebhookDelivery | Row]) -> WebhookRead | None:
     if not job.callback_url:
         return None
-    deliveries = [WebhookDeliveryRead(attempt=d.attempt, event=d.event, at=d.attempted_at, status_code=d.status_code,
-                                      error=d.error, duration_ms=d.duration_ms) for d in job.webhook_deliveries]
-    return WebhookRead(url=job.callback_url, state=job.webhook_state or "pending", deliveries=deliveries,
+    reads = [WebhookDeliveryRead(attempt=d.attempt, event=d.event, at=d.attempted_at, status_code=d.status_code,
+                                 error=d.error, duration_ms=d.duration_ms) for d in deliveries]
+    return WebhookRead(url=job.callback_url, state=job.webhook_state or "pending", deliveries=reads,
                        next_attempt_at=job.webhook_next_at if job.webhook_state == "pending" else None)
+
+
+# The poll, prepared once: one query on the primary key with the owner in the WHERE clause, and the queue
+# position as a correlated COUNT over ix_jobs_status_created evaluated only for a queued job.
+_JOBS, _AHEAD, _DELIVERIES = Job.__table__, Job.__table__.alias("ahead"), WebhookDelivery.__table__
+_POSITION = select(func.count()).select_from(_AHEAD).where(
+    _AHEAD.c.status == "queued", _AHEAD.c.created_at <= _JOBS.c.created_at,
+    or_(_AHEAD.c.created_at < _JOBS.c.created_at, _AHEAD.c.id < _JOBS.c.id)).scalar_subquery()
+POLL = select(_JOBS, case((_JOBS.c.status == "queued", _POSITION), else_=None).label("queue_position")).where(
+    _JOBS.c.id == bindparam("job_id"), _JOBS.c.owner_id == bindparam("owner_id"))
+DELIVERIES = select(_DELIVERIES).where(_DELIVERIES.c.job_id == bindparam("job_id")).order_by(_DELIVERIES.c.attempt)
+
+
+def poll_job(conn: Connection, owner_id: int, job_id: str) -> dict:
+    """GET /v1/jobs/{id} as JSON, or 404 (another key's job too): the ORM-free path every poll takes."""
+    row = conn.execute(POLL, {"job_id": job_id, "owner_id": owner_id}).one_or_none() \
+        if JOB_ID_RE.fullmatch(job_id) else None  # no query for a malformed id
+    if row is None:
+        raise NotFound(f"no job {job_id!r}")
+    deliveries = conn.execute(DELIVERIES, {"job_id": job_id}).all() if row.callback_url else ()
+    return job_read(row, row.queue_position, deliveries).model_dump(mode="json")
 
 
 def get_owned(session: Session, owner: ApiKey, job_id: str) -> Job:

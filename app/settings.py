@@ -39,6 +39,8 @@ class ApiSettings(ServiceSettings):
     """Queued + running jobs one API key may have; past it POST /v1/jobs answers 429."""
     retry_after_s: int = 30
     """Value of `Retry-After` on 429 answers."""
+    key_cache_ttl_s: float = Field(5.0, ge=0, le=300)
+    """How long an API process trusts a key it has looked up; a revoked key is refused within this (0: no cache)."""
     idempotency_in_flight_s: float = 3600.0
     """An in-flight Idempotency-Key record older than this is considered abandoned."""
 

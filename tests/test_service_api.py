@@ -3,18 +3,19 @@ idempotency, quotas, listing, cancel, health, metrics, OpenAPI."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import func, select
+from sqlalchemy import event, func, select, update
 
 from app.auth import create_key
 from app.main import create_app
 from conftest import bundle_bytes, service_settings
-from service.db.models import IdempotencyRecord, Job
-from service.db.session import session_scope
+from service.db.models import ApiKey, IdempotencyRecord, Job, utcnow
+from service.db.session import get_engine, session_scope
 
 PROBLEM = "application/problem+json"
 
@@ -98,6 +99,42 @@ def test_missing_and_wrong_api_keys_get_401_and_other_keys_404(api: Api) -> None
                          ("get", f"/v1/jobs/{job['id']}/artifacts/motion.npz")):
         assert_problem(getattr(api.client, method)(path, headers=api.h(other)), 404, job["id"])
     assert api.client.get("/v1/jobs", headers=api.h(other)).json()["items"] == []
+
+
+def test_a_poll_is_one_query_and_counts_the_queue_only_while_queued(api: Api) -> None:
+    first, second = api.post(bundle_bytes()).json(), api.post(bundle_bytes(frames=20)).json()
+    api.client.get(f"/v1/jobs/{first['id']}", headers=api.h())  # the key is now cached
+    statements: list[str] = []
+    engine = get_engine(api.url)
+
+    def count(_conn, _cursor, statement, *_args) -> None:  # noqa: ANN001
+        statements.append(statement)
+
+    event.listen(engine, "before_cursor_execute", count)
+    try:
+        got = api.client.get(f"/v1/jobs/{second['id']}", headers=api.h()).json()
+    finally:
+        event.remove(engine, "before_cursor_execute", count)
+    assert len(statements) == 1, statements
+    assert got == {**second, "queue_position": 1}
+    api.client.post(f"/v1/jobs/{first['id']}/cancel", headers=api.h())
+    assert api.client.get(f"/v1/jobs/{second['id']}", headers=api.h()).json()["queue_position"] == 0
+    assert api.client.get(f"/v1/jobs/{first['id']}", headers=api.h()).json()["queue_position"] is None
+
+
+def test_a_revoked_key_is_refused_once_its_cache_entry_expires(tmp_path: Path, sqlite_url: str) -> None:
+    api = Api(tmp_path, sqlite_url, key_cache_ttl_s=0.5)
+    assert api.client.get("/v1/jobs", headers=api.h()).status_code == 200
+    with session_scope(api.url) as s:
+        s.execute(update(ApiKey).values(revoked_at=utcnow()))
+    assert api.client.get("/v1/jobs", headers=api.h()).status_code == 200  # cached: at most the TTL longer
+    time.sleep(0.6)
+    assert_problem(api.client.get("/v1/jobs", headers=api.h()), 401, "not valid")
+    uncached = Api(tmp_path / "b", sqlite_url, key_cache_ttl_s=0)
+    assert uncached.client.get("/v1/jobs", headers=uncached.h()).status_code == 200
+    with session_scope(uncached.url) as s:
+        s.execute(update(ApiKey).values(revoked_at=utcnow()))
+    assert_problem(uncached.client.get("/v1/jobs", headers=uncached.h()), 401, "not valid")
 
 
 @pytest.mark.parametrize("case", ["not_a_video", "truncated_moov_missing", "truncated_faststart", "empty",

@@ -221,7 +221,7 @@ def test_a_500_carries_a_request_id_in_body_header_and_log(api: Api, monkeypatch
     def broken(*_args: object) -> None:
         raise RuntimeError("a bug")
 
-    monkeypatch.setattr(app.routes.jobs, "get_owned", broken)
+    monkeypatch.setattr(app.routes.jobs, "poll_job", broken)
     client = TestClient(api.client.app, raise_server_exceptions=False)
     with caplog.at_level(logging.ERROR, logger="diffopt.api"):
         r = client.get("/v1/jobs/" + "0" * 32, headers=api.h())

@@ -14,7 +14,8 @@ from sqlalchemy.orm import Session
 from app import admission, metrics
 from app.auth import require_key
 from app.deps import get_session, releases_connection
-from app.repository import active_count, get_owned, job_url, list_jobs, lock_owner, request_cancel, to_read
+from app.repository import (active_count, get_owned, job_url, list_jobs, lock_owner, poll_job, request_cancel,
+                            to_read)
 from app.problems import Conflict, NotReady, Problem, Unprocessable
 from app.schemas import SPEC, JobList, JobOptions, JobRead, ProblemRead
 from app.settings import ApiSettings
@@ -23,6 +24,7 @@ from app.validation import validate_bundle, validate_video
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
 from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, MAX_FPS, PRESETS, kind_of_head
 from service.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
+from service.db.session import get_engine
 from service.queue import send_job
 from service.storage import UploadStore
 
@@ -194,9 +196,15 @@ def get_jobs(owner: Owner, session: DB,
 
 @router.get("/{job_id}", response_model=JobRead, summary="Status and progress of one job",
             responses=_problems(401, 404))
-@releases_connection
-def get_job(job_id: str, owner: Owner, session: DB) -> JobRead:
-    return to_read(session, get_owned(session, owner, job_id))
+async def get_job(job_id: str, request: Request, owner: Owner) -> JSONResponse:
+    """The hot path of every client: one thread hop and one query by (id, owner), no ORM session."""
+    body = await run_in_threadpool(_poll, request.app.state.settings.resolved_database_url, owner.id, job_id)
+    return JSONResponse(body)
+
+
+def _poll(url: str, owner_id: int, job_id: str) -> dict:
+    with get_engine(url).connect() as conn:
+        return poll_job(conn, owner_id, job_id)
 
 
 @router.post("/{job_id}/cancel", response_model=JobRead, status_code=202, summary="Cancel a job (idempotent)",
