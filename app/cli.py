@@ -110,23 +110,41 @@ def _serve(args: argparse.Namespace) -> int:
     logging.getLogger("alembic").setLevel(logging.WARNING)  # the readiness check reads the revision often
     settings = cli_settings(args.data_dir)
     _prepare_database(settings)
-    app = create_app(settings)
+    check_api_workers(settings, args.api_workers)
+    app = create_app(settings)  # also in the parent of --api-workers N: it refuses a bad database before any fork
     for sig in (signal.SIGTERM, signal.SIGINT):  # uvicorn restores these after its graceful stop, then raises
         signal.signal(sig, _raise_stop)
     worker = None
     if args.workers > 0:
         worker = start_worker(settings, args.workers)
-    print(f"diffopt serve: API on http://{args.host}:{args.port} (docs at /docs), {args.workers} worker "
-          f"process(es), database {make_url(settings.resolved_database_url).render_as_string(hide_password=True)}",
+    print(f"diffopt serve: API on http://{args.host}:{args.port} (docs at /docs), {args.api_workers} API "
+          f"process(es), {args.workers} worker process(es), "
+          f"database {make_url(settings.resolved_database_url).render_as_string(hide_password=True)}",
           file=sys.stderr, flush=True)
+    options = {"host": args.host, "port": args.port, "log_level": args.log_level.lower(),
+               "access_log": args.access_log}
     try:
-        uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level.lower())
+        if args.api_workers > 1:  # each process builds its app from the environment (the factory's settings)
+            os.environ["DIFFOPT_DATA_DIR"] = str(settings.data_dir)
+            uvicorn.run("app.main:create_app", factory=True, workers=args.api_workers, **options)
+        else:
+            uvicorn.run(app, **options)
     except Stop:
         pass
     finally:
         if worker is not None:
             stop_worker(worker, settings, args.stop_grace)
     return 0
+
+
+def check_api_workers(settings: ApiSettings, n: int) -> None:
+    """Several API processes need a database they can share: PostgreSQL, or a SQLite file (WAL journal, set on
+    every connection by service.db.session), never an in-memory SQLite database."""
+    if n < 1:
+        raise ConfigError(f"--api-workers must be 1 or more, not {n}")
+    url = make_url(settings.resolved_database_url)
+    if n > 1 and url.get_backend_name() == "sqlite" and url.database in (None, "", ":memory:"):
+        raise ConfigError("--api-workers above 1 needs a database file (an in-memory SQLite database is per process)")
 
 
 def worker_pidfile(settings: ApiSettings) -> Path:
@@ -193,6 +211,10 @@ def register_serve(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8000)
     p.add_argument("--workers", type=int, default=1, help="worker processes (jobs at a time); 0 = API only")
+    p.add_argument("--api-workers", type=int, default=1,
+                   help="API processes sharing the port (SQLite in WAL mode or PostgreSQL); default 1")
+    p.add_argument("--access-log", action="store_true",
+                   help="log every request (uvicorn's access log; off by default: /metrics still counts them)")
     p.add_argument("--data-dir", help="data folder (database, broker, uploads); default: DIFFOPT_DATA_DIR")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     p.add_argument("--stop-grace", type=float, default=30.0,

@@ -43,10 +43,11 @@ def diffopt(*args: str, env: dict) -> list[str]:
 
 
 class Serve:
-    def __init__(self, env: dict, port: int, workers: int, log: Path) -> None:
+    def __init__(self, env: dict, port: int, workers: int, log: Path, *extra: str) -> None:
         self.log, self.url = log, f"http://127.0.0.1:{port}"
         self.fh = log.open("ab")
-        self.proc = subprocess.Popen(diffopt("serve", "--port", str(port), "--workers", str(workers), env=env),
+        self.proc = subprocess.Popen(diffopt("serve", "--port", str(port), "--workers", str(workers), *extra,
+                                             env=env),
                                      cwd=REPO_ROOT, env=env, stdout=self.fh, stderr=subprocess.STDOUT,
                                      start_new_session=True)
         deadline = time.monotonic() + 90

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 
-from test_service_embedded import Serve, env_for, free_port
+from test_service_embedded import Serve, diffopt, env_for, free_port
 
 pytestmark = [pytest.mark.service, pytest.mark.slow]
 
@@ -84,6 +86,26 @@ def test_a_worker_whose_serve_was_killed_exits_and_a_restart_finds_none(tmp_path
             assert len(descendants(again.proc.pid)) >= 2
         finally:
             again.stop()
+    finally:
+        for pid in alive(procs):
+            os.kill(pid, signal.SIGKILL)
+        served.stop()
+
+
+def test_several_api_processes_share_the_database_and_stop_with_serve(tmp_path: Path) -> None:
+    env = env_for(tmp_path / "data")
+    out = subprocess.run(diffopt("keys", "create", "--name", "lab-a", env=env), env=env, capture_output=True,
+                         text=True, check=True)
+    headers = {"X-API-Key": out.stdout.split()[-1]}
+    served = Serve(env, free_port(), 0, tmp_path / "serve.log", "--api-workers", "2")
+    procs = descendants(served.proc.pid)
+    try:
+        assert sum("spawn_main" in Path(f"/proc/{pid}/cmdline").read_text() for pid in procs) == 2, procs
+        for _ in range(20):  # new connections: the kernel spreads them over both processes
+            assert httpx.get(served.url + "/v1/jobs", headers=headers, timeout=10).json()["items"] == []
+        os.kill(served.proc.pid, signal.SIGTERM)
+        assert served.proc.wait(timeout=60) == 0
+        assert wait_gone(procs, 5) == {}, (tmp_path / "serve.log").read_text()[-3000:]
     finally:
         for pid in alive(procs):
             os.kill(pid, signal.SIGKILL)
