@@ -59,7 +59,7 @@ services:
   api:
     <<: *app
     command: ["uvicorn", "app.main:create_app", "--factory", "--host", "0.0.0.0", "--port", "8000",
-              "--workers", "2", "--proxy-headers"]
+              "--workers", "2", "--proxy-headers", "--no-access-log"]  # /metrics counts requests
     ports:
       - "8000:8000"
     healthcheck:
