@@ -79,7 +79,7 @@ BUNDLE_CASES = {
     "bomb_lying_size": (lambda: zip_bytes([zeros_bomb("keypoints.npy", 256 << 20, declared=4096)]), "invalid-bundle",
                         ("'keypoints.npy' is corrupt", "CRC")),
     "too_many_members": (lambda: zip_bytes([stored(f"k{i}.npy", npy_bytes(0)) for i in range(40)]), "bundle-limits",
-                         ("40 members", "at most 18")),
+                         ("40 members", "at most 19")),
     "truncated_archive": (lambda: bundle_bytes()[:3000], "invalid-bundle", ("end-of-central-directory",)),
 }
 
@@ -221,7 +221,7 @@ def test_a_500_carries_a_request_id_in_body_header_and_log(api: Api, monkeypatch
     def broken(*_args: object) -> None:
         raise RuntimeError("a bug")
 
-    monkeypatch.setattr(app.routes.jobs, "get_owned", broken)
+    monkeypatch.setattr(app.routes.jobs, "poll_job", broken)
     client = TestClient(api.client.app, raise_server_exceptions=False)
     with caplog.at_level(logging.ERROR, logger="diffopt.api"):
         r = client.get("/v1/jobs/" + "0" * 32, headers=api.h())
