@@ -148,3 +148,18 @@ def test_scalar_fields_of_the_wrong_shape_or_type_are_problems_not_crashes(key, 
     msg = problems_of({**good(), key: value})
     for w in words:
         assert w in msg, (w, msg)
+
+
+@pytest.mark.parametrize(("key", "make", "words"), [
+    ("fps", lambda a: np.str_("30"), ("'fps' must be a single number", "<U2")),
+    ("image_size", lambda a: np.array(["640", "480"]), ("'image_size' must be two integers", "<U3")),
+    ("keypoints", lambda a: a + 1j, ("'keypoints' has dtype complex128", "real numbers")),
+    ("keypoints", lambda a: a.astype("U32"), ("'keypoints' has dtype <U32",)),
+    ("cam_t", lambda a: a.astype(np.complex64), ("'cam_t' has dtype complex64",)),
+])
+def test_strings_and_complex_numbers_are_problems_not_silent_casts(key, make, words):
+    """NumPy casts "30" and 1+1j to float without a word (the imaginary part dropped): each was a bundle
+    accepted with numbers it never held."""
+    msg = problems_of({**good(), key: make(good()[key])})
+    for w in words:
+        assert w in msg, (w, msg)

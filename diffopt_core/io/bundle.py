@@ -30,6 +30,9 @@ PER_FRAME_ITEMS = {"keypoints": NUM_COCO * 3, "init_local_rotmats": NUM_JOINTS *
 SINGLE_KEYS = ("format_version", "fps", "image_size", "body_shape", "height_m", "init_rest_pose", "cam_static",
                "cam_t_metric", "track_id", "source")
 """The arrays of docs/bundle.md that do not grow with T."""
+REAL_KINDS = "biuf"
+"""NumPy dtype kinds a numeric field may have: bool, integers, floats. Strings ("30") and complex numbers would
+cast to float silently (a complex one losing its imaginary part), so they are problems, not conversions."""
 
 
 @dataclass
@@ -95,11 +98,11 @@ def _shape_problem(name: str, arr: np.ndarray, expected: tuple) -> str | None:
 
 
 def _as_float(name: str, arrays: Mapping[str, np.ndarray], problems: list[str]) -> np.ndarray | None:
-    try:
-        return np.asarray(arrays[name], dtype=np.float64)
-    except (TypeError, ValueError):
-        problems.append(f"'{name}' is not numeric")
+    a = np.asarray(arrays[name])
+    if a.dtype.kind not in REAL_KINDS:
+        problems.append(f"'{name}' has dtype {a.dtype}, expected real numbers")
         return None
+    return a.astype(np.float64)
 
 
 def _check_rotations(name: str, R: np.ndarray, problems: list[str]) -> None:
@@ -114,20 +117,25 @@ def _check_rotations(name: str, R: np.ndarray, problems: list[str]) -> None:
 
 def _check_scalars(arrays: Mapping[str, np.ndarray], problems: list[str]) -> tuple[float, tuple[int, int]]:
     fps, size = float("nan"), (0, 0)
+    raw_fps, raw_size = np.asarray(arrays["fps"]), np.asarray(arrays["image_size"])
     try:
-        fps = float(np.asarray(arrays["fps"]).reshape(()))
+        if raw_fps.dtype.kind not in REAL_KINDS:
+            raise TypeError
+        fps = float(raw_fps.reshape(()))
         if not np.isfinite(fps) or fps <= 0 or fps > MAX_FPS:
             problems.append(f"'fps' is {fps}, expected 0 < fps <= {MAX_FPS:g}")
     except (TypeError, ValueError):
-        problems.append("'fps' must be a single number")
+        problems.append(f"'fps' must be a single number, got dtype {raw_fps.dtype} shape {raw_fps.shape}")
     try:
-        s = np.asarray(arrays["image_size"]).astype(np.int64).reshape(-1)
+        if raw_size.dtype.kind not in REAL_KINDS:
+            raise TypeError
+        s = raw_size.astype(np.int64).reshape(-1)
         if s.shape != (2,) or (s <= 0).any() or (s > 20000).any():
             problems.append(f"'image_size' is {s.tolist()}, expected [width, height] in 1..20000 pixels")
         else:
             size = (int(s[0]), int(s[1]))
     except (TypeError, ValueError):
-        problems.append("'image_size' must be two integers [width, height]")
+        problems.append(f"'image_size' must be two integers [width, height], got dtype {raw_size.dtype}")
     if "format_version" in arrays:
         version = _scalar("format_version", arrays, int, "an integer", problems)
         if version is not None and version != FORMAT_VERSION:
