@@ -3,17 +3,23 @@
 In order: the end-of-central-directory record (member count, directory size, no ZIP64), then every member's
 header (the name is a docs/bundle.md key + ".npy", not encrypted, stored or deflate, declared size under its
 cap), then each member is inflated in 1 MiB chunks, counted against its cap and checked for the NumPy magic and
-its CRC. A zip bomb costs at most its caps; a corrupt stream is named. The caps come from the frame limit: each
-(T, ...) array holds `PER_FRAME_ITEMS[key]` numbers per frame, 8 bytes each at most.
+its CRC. The .npy header in the first chunk is read too (never its data): no object dtype (a pickle, which is
+never loaded), and a declared shape whose bytes fit the cap (NumPy allocates what the header says before it
+reads: a 400 GB shape was a MemoryError, a 500) and match what the member holds. A zip bomb costs at most its
+caps; a corrupt stream is named. The caps come from the frame limit: each (T, ...) array holds
+`PER_FRAME_ITEMS[key]` numbers per frame, 8 bytes each at most.
 """
 
 from __future__ import annotations
 
+import io
 import struct
 import zipfile
 import zlib
 from pathlib import Path
 from typing import BinaryIO
+
+import numpy as np
 
 from app.problems import InvalidInput
 from diffopt_core.io.bundle import PER_FRAME_ITEMS, SINGLE_KEYS
@@ -87,14 +93,37 @@ def _check_header(info: zipfile.ZipInfo, seen: set[str], max_frames: int) -> str
     return key
 
 
-def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int) -> int:
+def _npy_layout(name: str, head: bytes, cap: int, max_frames: int) -> int:
+    """The member's full size as its .npy header (in `head`, the first chunk) states it: header + data bytes.
+    Refuses an object dtype (its data is a pickle) and a shape whose data would not fit the cap."""
+    if not head.startswith(NPY_MAGIC):
+        raise _bad(f"member {name!r} is not a .npy array (no NumPy magic)")
+    fh = io.BytesIO(head)
+    try:
+        version = np.lib.format.read_magic(fh)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+            np.lib.format.read_array_header_2_0
+        shape, _, dtype = read_header(fh, max_header_size=NPY_HEADER_BYTES)
+    except (ValueError, TypeError, SyntaxError, EOFError) as exc:
+        raise _bad(f"member {name!r} has an unreadable .npy header ({exc})") from None
+    if dtype.hasobject:
+        raise _bad(f"member {name!r} holds an object array (dtype {dtype}): its data would be a pickle, which "
+                   "is never loaded; bundle arrays are numbers or a string")
+    data = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if fh.tell() + data > cap:
+        raise _bad(f"member {name!r} declares shape {tuple(shape)} of {dtype} ({data} bytes), the limit is {cap} "
+                   f"bytes ({max_frames} frames)", "bundle-limits", max_member_bytes=cap, max_frames=max_frames)
+    return fh.tell() + data
+
+
+def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int, max_frames: int) -> int:
     """Inflate one member in chunks (never whole); returns its size. zipfile checks the CRC at the end."""
-    done = 0
+    done, expected = 0, 0
     try:
         with zf.open(info) as fh:
             while chunk := fh.read(CHUNK_BYTES):
-                if done == 0 and not chunk.startswith(NPY_MAGIC):
-                    raise _bad(f"member {info.filename!r} is not a .npy array (no NumPy magic)")
+                if done == 0:
+                    expected = _npy_layout(info.filename, chunk, cap, max_frames)
                 done += len(chunk)
                 if done > cap:
                     raise _bad(f"member {info.filename!r} inflates past {cap} bytes", "bundle-limits",
@@ -103,6 +132,10 @@ def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, cap: int) -> int:
         raise _bad(f"member {info.filename!r} has a corrupt deflate stream ({exc})") from None
     except (zipfile.BadZipFile, EOFError, OSError) as exc:
         raise _bad(f"member {info.filename!r} is corrupt ({exc.__class__.__name__}: {exc})") from None
+    if done == 0:
+        raise _bad(f"member {info.filename!r} is empty, not a .npy array")
+    if done != expected:
+        raise _bad(f"member {info.filename!r} holds {done} bytes, its .npy header states {expected}")
     return done
 
 
@@ -124,4 +157,4 @@ def check_npz(path: Path, max_frames: int) -> None:
             raise _bad(f"the archive inflates to {declared} bytes, the limit is {limit} bytes ({max_frames} frames)",
                        "bundle-limits", max_total_bytes=limit, max_frames=max_frames)
         for info in infos:
-            _inflate(zf, info, caps[info.filename])
+            _inflate(zf, info, caps[info.filename], max_frames)
