@@ -2,7 +2,8 @@
 
 MP4/MOV (ISO-BMFF top-level boxes), AVI (the RIFF size) and Matroska/WebM (the EBML header and the Segment's
 declared size): a declared size running past the end of the file means the file was cut. Each check returns a
-sentence naming the problem, or None.
+sentence naming the problem, or None. Still images are told from their magic bytes: OpenCV opens a PNG or JPEG
+as a "video" of one frame whose frame count is -2^63.
 """
 
 from __future__ import annotations
@@ -13,6 +14,18 @@ from typing import BinaryIO
 
 EBML_MAGIC = b"\x1a\x45\xdf\xa3"
 MATROSKA_SEGMENT_ID = b"\x18\x53\x80\x67"
+
+
+IMAGE_MAGIC = {b"\x89PNG\r\n\x1a\n": "PNG", b"\xff\xd8\xff": "JPEG", b"BM": "BMP", b"II*\x00": "TIFF",
+               b"MM\x00*": "TIFF", b"\x00\x00\x00\x0cjP  ": "JPEG 2000"}
+
+
+def image_of(head: bytes) -> str | None:
+    """The still-image format of a file from its first bytes ("PNG", "JPEG", "WebP", ...), None for others.
+    GIF is left to OpenCV: an animated GIF is a video to FFmpeg."""
+    if head.startswith(b"RIFF") and head[8:12] == b"WEBP":
+        return "WebP"
+    return next((kind for magic, kind in IMAGE_MAGIC.items() if head.startswith(magic)), None)
 
 
 def container_of(head: bytes) -> str | None:

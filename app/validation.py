@@ -14,7 +14,7 @@ from typing import Any
 import cv2
 
 from app.archive import check_npz
-from app.containers import container_of, truncation
+from app.containers import container_of, image_of, truncation
 from app.problems import InvalidInput, UnsupportedMedia
 from app.settings import ApiSettings
 from diffopt_core.errors import BundleError, FormatError
@@ -24,6 +24,10 @@ from diffopt_core.io.bundle import load_bundle
 def validate_video(path: Path, head: bytes, settings: ApiSettings) -> dict[str, Any]:
     """Check the container's structure, then the properties it declares against the limits, and only then decode
     the first frame: an over-limit video is rejected without decoding anything."""
+    picture = image_of(head)
+    if picture:
+        raise UnsupportedMedia(f"the upload is a {picture} image, not a video: post a video or a track bundle "
+                               "(.npz)", reason="not-a-video")
     container = container_of(head)
     cut = truncation(path, container)
     if cut:
@@ -66,6 +70,9 @@ def _check_video_limits(info: dict[str, Any], s: ApiSettings) -> None:
         raise InvalidInput(f"frame rate {fps:.3f} fps is outside the accepted range "
                            f"[{s.min_video_fps}, {s.max_video_fps}] fps", reason="video-limits",
                            limit={"min_fps": s.min_video_fps, "max_fps": s.max_video_fps})
+    if frames < 0:  # OpenCV's answer when the container does not say (a PNG, a raw stream)
+        raise InvalidInput("the video does not state its frame count; re-mux it into MP4 or MKV",
+                           reason="video-limits", limit={"min_frames": s.min_video_frames})
     if frames < s.min_video_frames:
         raise InvalidInput(f"the video has {frames} frames, at least {s.min_video_frames} are needed",
                            reason="video-limits", limit={"min_frames": s.min_video_frames})
