@@ -1,15 +1,14 @@
-"""Crafted inputs against the real app (issue #13): every one is a 4xx problem+json naming the field and the
-limit, and leaves no file and no row; a zip bomb is refused without inflating it (peak RSS bounded); an
+"""Crafted inputs against the real app (issue #13): every file of the corpus (tests/crafted_corpus.py, counted
+here) is a 4xx problem+json naming the field and the limit, and leaves no file and no row; a zip bomb is refused without inflating it (peak RSS bounded); an
 over-limit video is refused before any frame is decoded."""
 
 from __future__ import annotations
 
 import base64
-import io
+import hashlib
 import json
 import logging
 import types
-from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -20,78 +19,43 @@ from starlette.requests import ClientDisconnect
 
 import app.validation
 from conftest import bundle_bytes
-from crafted_inputs import bundle_members, deflated, npy_bytes, stored, zeros_bomb, zip_bytes
+from crafted_corpus import (BUNDLE_CASES, ISSUE_CLASSES, VIDEO_CASES, Case, Where, avi_declaring, good_arrays,
+                            mjpeg)
+from crafted_inputs import bundle_members, deflated, zeros_bomb, zip_bytes
 from test_service_api import Api, api, assert_problem  # noqa: F401  (api: the fixture)
 
 
-def good_arrays() -> dict[str, np.ndarray]:
-    with np.load(io.BytesIO(bundle_bytes())) as data:
-        return {k: data[k] for k in data.files}
-
-
-def with_member(member: object) -> bytes:
-    return zip_bytes([*bundle_members(good_arrays()), member])
-
-
-def with_members_replaced(name: str, make: Callable[[bytes], object]) -> bytes:
-    members = bundle_members(good_arrays())
-    raw = next(m for m in members if m.name == name).payload
-    return zip_bytes([m if m.name != name else make(raw) for m in members])
-
-
-def corrupt_deflate(raw: bytes) -> object:
-    m = deflated("keypoints.npy", raw)
-    m.payload = m.payload[:40] + bytes(b ^ 0x5A for b in m.payload[40:80]) + m.payload[80:]
-    return m
-
-
-def mjpeg(path: Path, size: tuple[int, int], frames: int = 12) -> bytes:
-    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, size)
-    assert w.isOpened()
-    for i in range(frames):
-        w.write(np.full((size[1], size[0], 3), (10 * i) % 256, np.uint8))
-    w.release()
-    return path.read_bytes()
-
-
-# case -> (file bytes, or a function of (tmp_path, shared_data) making them; status; reason; words in detail)
-BUNDLE_CASES = {
-    "format_version_shape_2": (lambda: bundle_bytes(format_version=np.array([1, 1])), "invalid-bundle",
-                               ("'format_version' has shape (2,)", "expected ()")),
-    "height_m_string": (lambda: bundle_bytes(height_m=np.str_("tall")), "invalid-bundle",
-                        ("'height_m' has dtype <U4", "a number in metres")),
-    "init_rest_pose_shape_2": (lambda: bundle_bytes(init_rest_pose=np.array(["a-pose", "body"])), "invalid-bundle",
-                               ("'init_rest_pose' has shape (2,)",)),
-    "raw_member": (lambda: with_member(stored("fps", b"30")), "invalid-bundle",
-                   ("member 'fps' is not a bundle array", "<key>.npy")),
-    "raw_bytes_in_npy_member": (lambda: with_member(stored("source.npy", b"plain text, not NumPy")),
-                                "invalid-bundle", ("'source.npy' is not a .npy array",)),
-    "extra_key": (lambda: with_member(stored("weights.npy", npy_bytes(np.zeros(3)))), "invalid-bundle",
-                  ("'weights.npy' is not a bundle array", "cam_trust")),
-    "encrypted_flag": (lambda: with_members_replaced("keypoints.npy", lambda r: stored("keypoints.npy", r, flags=1)),
-                       "invalid-bundle", ("'keypoints.npy' is encrypted",)),
-    "compression_method_99": (lambda: with_members_replaced("cam_R.npy", lambda r: stored("cam_R.npy", r, method=99)),
-                              "invalid-bundle", ("'cam_R.npy' uses ZIP compression method 99", "8 (deflate)")),
-    "corrupt_deflate": (lambda: with_members_replaced("keypoints.npy", corrupt_deflate), "invalid-bundle",
-                        ("'keypoints.npy'", "corrupt")),
-    "bomb_declared_2gib": (lambda: zip_bytes([zeros_bomb("keypoints.npy", 2 << 30)]), "bundle-limits",
-                           ("'keypoints.npy' inflates to 2147483776 bytes", "18000 frames")),
-    "bomb_lying_size": (lambda: zip_bytes([zeros_bomb("keypoints.npy", 256 << 20, declared=4096)]), "invalid-bundle",
-                        ("'keypoints.npy' is corrupt", "CRC")),
-    "too_many_members": (lambda: zip_bytes([stored(f"k{i}.npy", npy_bytes(0)) for i in range(40)]), "bundle-limits",
-                         ("40 members", "at most 18")),
-    "truncated_archive": (lambda: bundle_bytes()[:3000], "invalid-bundle", ("end-of-central-directory",)),
-}
+def _post_case(case: Case, tmp_path: Path, shared_data: Path, sqlite_url: str) -> None:
+    """Post the case's file to an app with the case's limits; it must be refused, leaving nothing behind."""
+    where = Where(tmp_path / "make", shared_data)
+    where.tmp.mkdir()
+    api = Api(tmp_path, sqlite_url, **case.settings)
+    body = assert_problem(api.post(case.make(where), case.name), case.status, *case.words)
+    assert body["reason"] == case.reason
+    if "limits" in case.reason:
+        assert body["limit"] and all(isinstance(v, (int, float)) for v in body["limit"].values())
+    assert api.leftovers() == ([], 0)
+    assert not where.canary.exists(), "an object array's pickle was loaded"
 
 
 @pytest.mark.parametrize("case", sorted(BUNDLE_CASES))
-def test_crafted_bundles_are_4xx_problems_naming_field_and_limit(api: Api, case: str) -> None:
-    make, reason, words = BUNDLE_CASES[case]
-    body = assert_problem(api.post(make(), "crafted.npz"), 422, *words)
-    assert body["reason"] == reason
-    if reason == "bundle-limits":
-        assert body["limit"] and all(isinstance(v, int) for v in body["limit"].values())
-    assert api.leftovers() == ([], 0)
+def test_crafted_bundles_are_4xx_problems_naming_field_and_limit(tmp_path: Path, shared_data: Path,
+                                                                 sqlite_url: str, case: str) -> None:
+    _post_case(BUNDLE_CASES[case], tmp_path, shared_data, sqlite_url)
+
+
+@pytest.mark.parametrize("case", sorted(VIDEO_CASES))
+def test_crafted_videos_are_4xx_problems(tmp_path: Path, shared_data: Path, sqlite_url: str, case: str) -> None:
+    _post_case(VIDEO_CASES[case], tmp_path, shared_data, sqlite_url)
+
+
+def test_the_corpus_holds_at_least_50_distinct_files_of_every_class(tmp_path: Path, shared_data: Path) -> None:
+    """Issue #13 asks for 50 or more crafted files, every class it lists among them: counted by content, so two
+    names for one file count once."""
+    where = Where(tmp_path, shared_data)
+    digests = {hashlib.sha256(c.make(where)).hexdigest() for c in (*BUNDLE_CASES.values(), *VIDEO_CASES.values())}
+    assert len(digests) >= 50, f"{len(digests)} distinct crafted files"
+    assert set(ISSUE_CLASSES["bundle"]) <= set(BUNDLE_CASES) and set(ISSUE_CLASSES["video"]) <= set(VIDEO_CASES)
 
 
 def test_crafted_archives_of_a_good_bundle_are_accepted(api: Api) -> None:
@@ -99,21 +63,6 @@ def test_crafted_archives_of_a_good_bundle_are_accepted(api: Api) -> None:
     members = bundle_members(good_arrays())
     assert api.post(zip_bytes(members)).status_code == 202
     assert api.post(zip_bytes([deflated(m.name, m.payload) for m in members])).status_code == 202
-
-
-def _video_case(case: str, tmp_path: Path, shared_data: Path) -> tuple[bytes, str, tuple[str, ...]]:
-    if case == "mp4_trailing_64bit_free_box":
-        mp4 = (shared_data / "videos" / "walker_follow.mp4").read_bytes()
-        return mp4 + b"\x00\x00\x00\x01free", "truncated-video", ("box 'free'", "64-bit size")
-    mkv = mjpeg(tmp_path / "v.mkv", (64, 48), frames=30)
-    return mkv[: len(mkv) // 2], "truncated-video", ("Matroska Segment declares", "remain")
-
-
-@pytest.mark.parametrize("case", ["mp4_trailing_64bit_free_box", "mkv_truncated"])
-def test_crafted_videos_are_4xx_problems(api: Api, tmp_path: Path, shared_data: Path, case: str) -> None:
-    content, reason, words = _video_case(case, tmp_path, shared_data)
-    assert assert_problem(api.post(content, "crafted.video"), 422, "truncated", *words)["reason"] == reason
-    assert api.leftovers() == ([], 0)
 
 
 def test_a_whole_mkv_is_accepted(api: Api, tmp_path: Path) -> None:
@@ -142,6 +91,9 @@ def test_an_over_limit_video_is_refused_before_any_frame_is_decoded(tmp_path: Pa
     api = Api(tmp_path, sqlite_url, max_video_side=100)
     body = assert_problem(api.post(mjpeg(tmp_path / "big.avi", (160, 96)), "big.avi"), 422, "160x96", "100 px")
     assert body["reason"] == "video-limits" and body["limit"]["max_side"] == 100
+    assert reads == []
+    huge = avi_declaring(Where(tmp_path, tmp_path), 10_000, 10_000)  # the issue's 10000x10000, as declared
+    assert assert_problem(api.post(huge, "huge.avi"), 422, "10000x10000")["reason"] == "video-limits"
     assert reads == []
     assert api.post(mjpeg(tmp_path / "small.avi", (96, 64)), "small.avi").status_code == 202
     assert reads == ["read"]  # within the limits, the first frame is decoded (the codec is readable)
