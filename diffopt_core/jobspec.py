@@ -27,6 +27,9 @@ DEFAULT_EXPORTS = tuple(e for e in EXPORTS if e not in EXPORT_TOOLS)
 """What a run writes unless asked otherwise: every export that needs no external program."""
 FOOT_LOCK_MODES = ("off", "auto", "strict")
 """Foot contacts from the body odometer in the fit (`FitConfig.foot_lock`)."""
+RIGS = ("canonical", "mixamo", "ue5", "unity-humanoid")
+"""Skeletons the GLB, BVH and FBX exports can be written on (`io.rigs`, docs/exports.md); canonical first."""
+DEFAULT_RIG = "canonical"
 INPUT_KINDS = ("video", "bundle")
 MAX_FPS = 240.0
 """Highest frame rate of an input, of a bundle and of an fps override."""
@@ -57,6 +60,8 @@ class PipelineOptions:
     """Artifacts to write (`EXPORTS`); motion.npz is always written."""
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Foot contacts in the fit: one of `FOOT_LOCK_MODES`."""
+    rig: str = DEFAULT_RIG
+    """Skeleton of the GLB, BVH and FBX exports: one of `RIGS`."""
     fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     """Nested FitConfig overrides passed to `fit_preset` (e.g. {"iters": {"warmup": 10}})."""
 
@@ -76,7 +81,7 @@ class PipelineOptions:
     def validate(self) -> None:
         """Raise ConfigError for a name or value outside the spec."""
         for name, value, allowed in (("preset", self.preset, PRESETS), ("foot_lock", self.foot_lock,
-                                                                         FOOT_LOCK_MODES)):
+                                                                         FOOT_LOCK_MODES), ("rig", self.rig, RIGS)):
             if value not in allowed:
                 raise ConfigError(f"unknown {name} {value!r}; choose one of {list(allowed)}")
         unknown = sorted(set(self.exports) - set(EXPORTS))

@@ -24,9 +24,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from diffopt_core import __version__
-from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
+from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS
 from diffopt_core.errors import ConfigError, FormatError
 from diffopt_core.io.atomic import write_bytes_atomic
+from diffopt_core.io.rigs import rig_motion, rig_preset
 from diffopt_core.jobspec import MAX_FPS
 
 UNITS_PER_METRE = {"cm": 100.0, "m": 1.0}
@@ -44,11 +45,18 @@ class BvhConfig:
     """Digits after the decimal point for every value (4 in cm is 1 micrometre)."""
     sidecar: bool = True
     """Also write `<name>.bvh.json` with units, fps, axes and the body model."""
+    rig: str = "canonical"
+    """Skeleton preset (`io.rigs`, `jobspec.RIGS`): joint names, hierarchy and rest pose (the floor root bone,
+    where a preset has one, is left out: the BVH ROOT is always the pelvis)."""
+    tpose_frame: bool = False
+    """Write the rest pose (all angles 0, the pelvis at its rest height above the first frame's ground point) as
+    frame 0; the motion then starts at frame 1."""
 
 
-def export_bvh(motion: Any, path: str | Path, config: BvhConfig = BvhConfig()) -> int:
-    """Write `motion` (a `MotionData`) as BVH at `path` (and its JSON sidecar); returns the BVH size in bytes."""
-    text = to_bvh_text(motion, config)
+def export_bvh(motion: Any, path: str | Path, config: BvhConfig = BvhConfig(), mesh: Any = None) -> int:
+    """Write `motion` (a `MotionData`) as BVH at `path` (and its JSON sidecar); returns the BVH size in bytes.
+    `mesh` (an `io.glb.SkinnedMesh`) sizes a rig's end bones (Mixamo's HeadTop_End, Toe_End) as in the GLB."""
+    text = to_bvh_text(motion, config, mesh)
     path = Path(path)
     write_bytes_atomic(path, text.encode("ascii"))
     if config.sidecar:
@@ -60,12 +68,15 @@ def export_bvh(motion: Any, path: str | Path, config: BvhConfig = BvhConfig()) -
 def bvh_metadata(motion: Any, config: BvhConfig = BvhConfig()) -> dict[str, Any]:
     """What a BVH file cannot say about itself."""
     T = int(np.asarray(motion.root_trans).shape[0])
+    preset = rig_preset(config.rig)
     return {
         "format": "BVH", "units": config.units, "units_per_metre": UNITS_PER_METRE[config.units],
-        "fps": float(motion.fps), "frames": T, "frame_time_s": 1.0 / float(motion.fps),
+        "fps": float(motion.fps), "frames": T + int(config.tpose_frame), "frame_time_s": 1.0 / float(motion.fps),
+        "rig": preset.name, "tpose_frame": config.tpose_frame, "motion_first_frame": int(config.tpose_frame),
         "up_axis": "Y", "forward_axis": "+Z", "left_axis": "+X", "handedness": "right",
         "euler_order": "ZXY (R = Rz @ Rx @ Ry), degrees", "root": "pelvis, position channels = world position",
-        "rest_pose": "the body model's rest pose (A-pose for anny-canonical-22, T-pose for SMPL-built bodies)",
+        "rest_pose": "T-pose" if preset.tpose else
+                     "the body model's rest pose (A-pose for anny-canonical-22, T-pose for SMPL-built bodies)",
         "coordinate_frame": "world: gravity-aligned (+Y up), origin at the first frame's pelvis projected to the "
                             "ground, first heading along +Z",
         "body_model": str(getattr(motion, "body_model", "")),
@@ -73,22 +84,30 @@ def bvh_metadata(motion: Any, config: BvhConfig = BvhConfig()) -> dict[str, Any]
     }
 
 
-def to_bvh_text(motion: Any, config: BvhConfig = BvhConfig()) -> str:
-    """The BVH file contents for `motion`."""
+def to_bvh_text(motion: Any, config: BvhConfig = BvhConfig(), mesh: Any = None) -> str:
+    """The BVH file contents for `motion` (`mesh`: see `export_bvh`)."""
     if config.units not in UNITS_PER_METRE:
         raise ConfigError(f"BVH units must be one of {sorted(UNITS_PER_METRE)}, got {config.units!r}")
     if not 1 <= config.decimals <= 9:
         raise ConfigError(f"BVH decimals must be in 1..9, got {config.decimals}")
     rest, local_R, trans, fps = checked_motion_arrays(motion)
+    dominant = None if mesh is None else np.asarray(mesh.skin_joints)[
+        np.arange(len(mesh.skin_joints)), np.argmax(np.asarray(mesh.skin_weights), axis=1)]
+    rig = rig_motion(rest, local_R, trans, config.rig, None if mesh is None else np.asarray(mesh.vertices),
+                     dominant)
     scale = UNITS_PER_METRE[config.units]
     fmt = f"{{:.{config.decimals}f}}"
     out = io.StringIO()
     out.write("HIERARCHY\n")
-    _write_joint(out, 0, rest * scale, 0, fmt)
-    T = local_R.shape[0]
+    _write_joint(out, rig, rig.pelvis, rig.rest * scale, 0, fmt)
+    rot = rig.local_R
+    if config.tpose_frame:
+        rot = np.concatenate([np.tile(np.eye(3), (1, rot.shape[1], 1, 1)), rot])
+        trans = np.concatenate([[[trans[0, 0], rig.rest[rig.pelvis, 1], trans[0, 2]]], trans])
+    T = rot.shape[0]
     out.write(f"MOTION\nFrames: {T}\nFrame Time: {1.0 / fps:.9f}\n")
-    angles = _zxy_degrees(local_R)  # (T, 22, 3)
-    order = _depth_first()
+    angles = _zxy_degrees(rot)  # (T, B, 3)
+    order = _depth_first(rig)
     values = np.concatenate([trans * scale, angles[:, order].reshape(T, -1)], axis=1)
     values = np.round(values, config.decimals) + 0.0  # + 0.0 turns -0.0 into 0.0
     np.savetxt(out, values, fmt=f"%.{config.decimals}f", delimiter=" ")
@@ -137,39 +156,41 @@ def _zxy_degrees(R: np.ndarray) -> np.ndarray:
     return np.unwrap(ang, period=360.0, axis=0)
 
 
-def _depth_first() -> list[int]:
+def _depth_first(rig: Any) -> list[int]:
+    """The bones with channels (the joints), in the file's depth-first order from the pelvis."""
     order: list[int] = []
 
-    def visit(j: int) -> None:
-        order.append(j)
-        for c in _children(j):
+    def visit(b: int) -> None:
+        order.append(b)
+        for c in _children(rig, b):
             visit(c)
 
-    visit(0)
+    visit(rig.pelvis)
     return order
 
 
-def _children(j: int) -> list[int]:
-    return [c for c in range(NUM_JOINTS) if PARENTS[c] == j]
+def _children(rig: Any, b: int) -> list[int]:
+    """The joint bones under bone b (end bones are End Sites)."""
+    return [c for c, k in enumerate(rig.parents) if k == b and rig.joint_of[c] >= 0]
 
 
-def _write_joint(out: io.StringIO, j: int, rest: np.ndarray, depth: int, fmt: str) -> None:
+def _write_joint(out: io.StringIO, rig: Any, b: int, rest: np.ndarray, depth: int, fmt: str) -> None:
     pad = "  " * depth
-    offset = np.zeros(3) if j == 0 else rest[j] - rest[PARENTS[j]]
-    head = "ROOT" if j == 0 else "JOINT"
-    out.write(f"{pad}{head} {JOINT_NAMES[j]}\n{pad}{{\n")
+    j, k = rig.joint_of[b], rig.parents[b]
+    offset = np.zeros(3) if b == rig.pelvis else rest[b] - rest[k]
+    head = "ROOT" if b == rig.pelvis else "JOINT"
+    out.write(f"{pad}{head} {rig.names[b]}\n{pad}{{\n")
     out.write(f"{pad}  OFFSET {' '.join(fmt.format(v + 0.0) for v in offset)}\n")
     chans = "Zrotation Xrotation Yrotation"
-    out.write(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {chans}\n" if j == 0 else
+    out.write(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {chans}\n" if b == rig.pelvis else
               f"{pad}  CHANNELS 3 {chans}\n")
-    kids = _children(j)
+    kids = _children(rig, b)
     for c in kids:
-        _write_joint(out, c, rest, depth + 1, fmt)
+        _write_joint(out, rig, c, rest, depth + 1, fmt)
     if not kids:
-        end = _END_SITE_FRACTION.get(JOINT_NAMES[j], 0.5) * (rest[j] - rest[PARENTS[j]])
+        ends = [c for c, p in enumerate(rig.parents) if p == b]
+        end = rest[ends[0]] - rest[b] if ends else \
+            _END_SITE_FRACTION.get(JOINT_NAMES[j], 0.5) * (rest[b] - rest[k])
         out.write(f"{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {' '.join(fmt.format(v + 0.0) for v in end)}\n"
                   f"{pad}  }}\n")
     out.write(f"{pad}}}\n")
-
-
-

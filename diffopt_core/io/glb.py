@@ -29,14 +29,17 @@ import numpy as np
 import torch
 
 from diffopt_core import __version__
-from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS, PARENTS
+from diffopt_core.body.canonical import JOINT_NAMES, NUM_JOINTS
 from diffopt_core.errors import ConfigError, FormatError
 from diffopt_core.geometry.rotations import rotmat_to_quat
 from diffopt_core.io.atomic import write_bytes_atomic
 from diffopt_core.io.bvh_writer import check_rotations, checked_motion_arrays
+from diffopt_core.io.rigs import RiggedMotion, gltf_node_name, rig_motion
 
 _FLOAT, _UINT, _USHORT, _UBYTE = 5126, 5125, 5123, 5121
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+_SKIN_NAMES = {"canonical": "canonical22"}
+"""The skin (Blender: the armature) of a rig; others are named after their preset."""
 _CV_TO_GLTF_CAMERA = np.diag([1.0, -1.0, -1.0])
 """R_cvcam_from_gltfcam: glTF camera axes (x right, y up, looks down -z) expressed in OpenCV camera axes."""
 
@@ -55,6 +58,8 @@ class GlbConfig:
     """Camera near clipping distance, metres."""
     zfar_m: float = 1000.0
     """Camera far clipping distance, metres."""
+    rig: str = "canonical"
+    """Skeleton preset (`io.rigs`, `jobspec.RIGS`): bone names, hierarchy and rest pose."""
 
 
 @dataclass(frozen=True)
@@ -114,32 +119,39 @@ def to_glb_bytes(motion: Any, mesh: SkinnedMesh, config: GlbConfig = GlbConfig()
     times = (np.arange(T, dtype=np.float64) / fps).astype(np.float32)
     t_acc = b.accessor(times[:, None], "SCALAR", minmax=True)
 
-    root_rest = np.array([rest[0, 0], 0.0, rest[0, 2]])
-    nodes: list[dict[str, Any]] = [{"name": "root", "translation": _f(root_rest), "children": [1]}]
-    for j in range(NUM_JOINTS):
-        offset = rest[j] - (root_rest if j == 0 else rest[PARENTS[j]])
-        node: dict[str, Any] = {"name": _safe_name(JOINT_NAMES[j]), "translation": _f(offset)}
-        kids = [c + 1 for c in range(NUM_JOINTS) if PARENTS[c] == j]
+    rig = rig_motion(rest, local_R, trans, config.rig, mesh.vertices, _dominant_joint(mesh))
+    B, pelvis = len(rig.names), rig.pelvis
+    nodes: list[dict[str, Any]] = []
+    for bone, (name, k) in enumerate(zip(rig.names, rig.parents)):
+        offset = rig.rest[bone] - (rig.rest[k] if k >= 0 else 0.0)
+        node: dict[str, Any] = {"name": gltf_node_name(name), "translation": _f(offset)}
+        kids = [c for c in range(B) if rig.parents[c] == bone]
         if kids:
             node["children"] = kids
         nodes.append(node)
 
-    quats = _continuous_quats(local_R)  # (T, 22, 4)
+    quats = _continuous_quats(rig.local_R)  # (T, B, 4)
     ground_track = np.stack([trans[:, 0], np.zeros(T), trans[:, 2]], axis=-1)
-    channels = [(0, "translation", ground_track)]
-    channels.append((1, "translation", np.stack([np.zeros(T), trans[:, 1], np.zeros(T)], axis=-1)))
-    channels += [(j + 1, "rotation", quats[:, j]) for j in range(NUM_JOINTS)]
+    if rig.parents[pelvis] >= 0:  # a floor root: the ground track on it, the height on the pelvis
+        channels = [(0, "translation", ground_track)]
+        channels.append((pelvis, "translation", np.stack([np.zeros(T), trans[:, 1], np.zeros(T)], axis=-1)))
+    else:
+        channels = [(pelvis, "translation", trans)]
+    channels += [(b, "rotation", quats[:, b]) for b in range(B) if rig.joint_of[b] >= 0]
 
     skin_node = len(nodes)
     nodes.append({"name": "body", "mesh": 0, "skin": 0})
     scene_nodes = [0, skin_node]
-    joints_global = np.concatenate([root_rest[None], rest], axis=0)
-    ibm = np.tile(np.eye(4), (NUM_JOINTS + 1, 1, 1))
-    ibm[:, :3, 3] = -joints_global
-    skin = {"name": "canonical22", "joints": list(range(NUM_JOINTS + 1)), "skeleton": 0,
+    bind = rig.bind_matrices()  # the mesh stays bound in the A-pose it was built in: skinning is unchanged
+    ibm = np.tile(np.eye(4), (B, 1, 1))
+    ibm[:, :3, :3] = bind[:, :3, :3].transpose(0, 2, 1)
+    ibm[:, :3, 3] = -np.einsum("bij,bj->bi", ibm[:, :3, :3], bind[:, :3, 3])
+    skin = {"name": _SKIN_NAMES.get(rig.preset.name, gltf_node_name(rig.preset.name)), "joints": list(range(B)),
+            "skeleton": 0,
             "inverseBindMatrices": b.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), "MAT4")}
+    bone_of = np.array([rig.joint_of.index(j) for j in range(NUM_JOINTS)])
     materials = [_material("body", (0.62, 0.68, 0.78, 1.0))]
-    meshes = [{"name": "body", "primitives": [_skinned_primitive(b, mesh, 0)]}]
+    meshes = [{"name": "body", "primitives": [_skinned_primitive(b, mesh, 0, bone_of)]}]
 
     gltf: dict[str, Any] = {}
     if config.include_camera:
@@ -161,7 +173,8 @@ def to_glb_bytes(motion: Any, mesh: SkinnedMesh, config: GlbConfig = GlbConfig()
         samplers.append({"input": t_acc, "output": out, "interpolation": "LINEAR"})
 
     gltf.update({
-        "asset": {"version": "2.0", "generator": f"diffopt {__version__}", "extras": _metadata(motion, T, fps)},
+        "asset": {"version": "2.0", "generator": f"diffopt {__version__}",
+                  "extras": _metadata(motion, T, fps, rig)},
         "scene": 0,
         "scenes": [{"name": "diffopt", "nodes": scene_nodes}],
         "nodes": nodes, "meshes": meshes, "materials": materials, "skins": [skin],
@@ -205,7 +218,13 @@ def _camera(motion: Any, T: int, config: GlbConfig) -> tuple[dict, list[tuple[st
     return node, [("translation", centre), ("rotation", quats)], camera
 
 
-def _skinned_primitive(b: "_Builder", mesh: SkinnedMesh, material: int) -> dict[str, Any]:
+def _dominant_joint(mesh: SkinnedMesh) -> np.ndarray:
+    """(V,) each vertex's strongest canonical joint."""
+    sj, sw = np.asarray(mesh.skin_joints), np.asarray(mesh.skin_weights)
+    return sj[np.arange(sj.shape[0]), np.argmax(sw, axis=1)] if sj.ndim == 2 and sj.shape == sw.shape else None
+
+
+def _skinned_primitive(b: "_Builder", mesh: SkinnedMesh, material: int, bone_of: np.ndarray) -> dict[str, Any]:
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     V = verts.shape[0]
@@ -213,7 +232,7 @@ def _skinned_primitive(b: "_Builder", mesh: SkinnedMesh, material: int) -> dict[
         raise FormatError(f"mesh vertices must be (V, 3) and faces (F, 3), got {verts.shape}, {faces.shape}")
     if faces.min() < 0 or faces.max() >= V:
         raise FormatError(f"mesh faces index vertices outside 0..{V - 1}")
-    joints, weights = _clean_skin(np.asarray(mesh.skin_joints), np.asarray(mesh.skin_weights), V)
+    joints, weights = _clean_skin(np.asarray(mesh.skin_joints), np.asarray(mesh.skin_weights), V, bone_of)
     pos = verts.astype(np.float32)
     attrs = {
         "POSITION": b.accessor(pos, "VEC3", minmax=True, target=_ARRAY_BUFFER),
@@ -226,8 +245,10 @@ def _skinned_primitive(b: "_Builder", mesh: SkinnedMesh, material: int) -> dict[
             "material": material, "mode": 4}
 
 
-def _clean_skin(joints: np.ndarray, weights: np.ndarray, V: int) -> tuple[np.ndarray, np.ndarray]:
-    """Canonical (V,4) influences -> glTF JOINTS_0 (skin indices, root bone = 0) and WEIGHTS_0.
+def _clean_skin(joints: np.ndarray, weights: np.ndarray, V: int,
+                bone_of: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Canonical (V,4) influences -> glTF JOINTS_0 (skin indices: `bone_of[j]` for canonical joint j, default
+    j + 1 after the root bone) and WEIGHTS_0.
 
     Negative weights are dropped, a joint repeated in a vertex is merged, weights are renormalised to sum to 1,
     unused slots get joint 0 with weight 0, and a vertex with no weight at all follows the pelvis.
@@ -246,7 +267,8 @@ def _clean_skin(joints: np.ndarray, weights: np.ndarray, V: int) -> tuple[np.nda
     w = (w / w.sum(1, keepdims=True)).astype(np.float32)
     # float32 rounding: put the remainder on the largest weight so each row sums to 1 to ~1e-7
     w[:, 0] += np.float32(1.0) - w.sum(1, dtype=np.float32)
-    j = np.where(w > 0, order, 0).astype(np.uint8)
+    skin_index = np.concatenate([[0], np.arange(1, NUM_JOINTS + 1) if bone_of is None else bone_of])
+    j = np.where(w > 0, skin_index[order], 0).astype(np.uint8)
     return j, w
 
 
@@ -277,7 +299,8 @@ def _material(name: str, rgba: tuple[float, float, float, float]) -> dict[str, A
                                                    "roughnessFactor": 0.8}}
 
 
-def _metadata(motion: Any, T: int, fps: float) -> dict[str, Any]:
+def _metadata(motion: Any, T: int, fps: float, rig: RiggedMotion) -> dict[str, Any]:
+    root = rig.preset.root
     return {
         "fps": fps, "frames": T, "duration_s": (T - 1) / fps, "up_axis": "Y", "forward_axis": "+Z",
         "units": "m", "handedness": "right",
@@ -285,16 +308,16 @@ def _metadata(motion: Any, T: int, fps: float) -> dict[str, Any]:
                             "ground, first heading along +Z",
         "body_model": str(getattr(motion, "body_model", "")),
         "body_shape": [float(v) for v in np.asarray(getattr(motion, "body_shape", []), dtype=np.float64).ravel()],
-        "joint_names": list(JOINT_NAMES), "root_bone": "root (pelvis projected to the floor)",
+        "joint_names": list(JOINT_NAMES),
+        "root_bone": f"{root} (pelvis projected to the floor)" if root else f"none: {rig.names[rig.pelvis]} carries "
+                                                                            "the world translation",
+        "rig": rig.preset.name, "rest_pose": "T-pose" if rig.preset.tpose else "A-pose (the body model's)",
+        "bone_names": {gltf_node_name(n): n for n in rig.names},
+        "bone_joints": {gltf_node_name(n): JOINT_NAMES[j] for n, j in zip(rig.names, rig.joint_of) if j >= 0},
         "prior_used": bool(getattr(motion, "prior_used", False)),
         "software_version": str(getattr(motion, "software_version", "")), "exporter": f"diffopt {__version__}",
         "blender": "import with scripts/blender_import.py: the scene at `fps`, its range the clip, keys on frames",
     }
-
-
-def _safe_name(name: str) -> str:
-    out = "".join(c if (c.isascii() and (c.isalnum() or c in "_-")) else "_" for c in name)
-    return out or "node"
 
 
 def _f(v: np.ndarray) -> list[float]:
