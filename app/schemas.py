@@ -11,13 +11,14 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
-from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, INPUT_KINDS, MAX_FPS, PRESETS, PipelineOptions
+from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, INPUT_KINDS, MAX_FPS, PRESETS, RIGS, PipelineOptions
 
 SPEC = PipelineOptions()
 """The job spec's defaults."""
 Preset = Literal[PRESETS]  # type: ignore[valid-type]  # a tuple subscript: one Literal of its items
 Export = Literal[EXPORTS]  # type: ignore[valid-type]
 FootLock = Literal[FOOT_LOCK_MODES]  # type: ignore[valid-type]
+Rig = Literal[RIGS]  # type: ignore[valid-type]
 InputKind = Literal[INPUT_KINDS]  # type: ignore[valid-type]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
 
@@ -25,7 +26,8 @@ JOB_EXAMPLE = {
     "id": "3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c", "status": "running", "stage": "fit:guidance", "progress": 42.5,
     "eta_s": 81.3, "frames": 180, "queue_position": None, "attempts": 1,
     "options": {"body_model": SPEC.body_model, "preset": SPEC.preset, "fps": None, "trim_start_s": None,
-                "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock},
+                "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock,
+                "rig": SPEC.rig},
     "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
               "info": {"frames": 178, "fps": 23.976, "width": 960, "height": 540, "rotation": 0}},
     "error": None, "created_at": "2026-12-16T17:00:00Z", "started_at": "2026-12-16T17:00:02Z",
@@ -56,6 +58,8 @@ class JobOptions(BaseModel):
     names it otherwise)."""
     foot_lock: FootLock = SPEC.foot_lock
     """Foot contacts from the body odometer in the fit (recorded in report.json)."""
+    rig: Rig = SPEC.rig
+    """Skeleton of the GLB, BVH and FBX: bone names, hierarchy and rest pose (docs/exports.md; in report.json)."""
 
     @field_validator("exports", mode="before")
     @classmethod

@@ -142,37 +142,61 @@ def run_blender_jobs(jobs: list[dict], blender: str = "blender", timeout_s: floa
     return json.loads(line[len(_MARK):])
 
 
-def write_exports(motion: object, workdir: Path, blender: str = "blender", fbx: bool = True) -> dict[str, Path]:
-    """motion.glb, motion.bvh (+ .bvh.json) and, with `fbx`, motion.fbx (through Blender) in `workdir`."""
-    from diffopt_core.io.bvh_writer import export_bvh
+def write_exports(motion: object, workdir: Path, blender: str = "blender", fbx: bool = True,
+                  rig: str = "canonical") -> dict[str, Path]:
+    """motion.glb, motion.bvh (+ .bvh.json) and, with `fbx`, motion.fbx (through Blender) in `workdir`, on the
+    rig preset `rig`."""
+    from diffopt_core.io.bvh_writer import BvhConfig, export_bvh
     from diffopt_core.io.fbx import FbxConfig, export_fbx
-    from diffopt_core.io.glb import export_glb
+    from diffopt_core.io.glb import GlbConfig, body_mesh_for, export_glb
 
     workdir.mkdir(parents=True, exist_ok=True)
     paths = {kind: workdir / f"motion.{kind}" for kind in KINDS}
-    export_glb(motion, paths["glb"])
-    export_bvh(motion, paths["bvh"])
+    mesh = body_mesh_for(motion)
+    export_glb(motion, paths["glb"], mesh, GlbConfig(rig=rig))
+    export_bvh(motion, paths["bvh"], BvhConfig(rig=rig), mesh)
     if fbx:
-        export_fbx(motion, paths["fbx"], config=FbxConfig(blender=blender))
+        export_fbx(motion, paths["fbx"], mesh, GlbConfig(rig=rig), FbxConfig(blender=blender))
     else:
         del paths["fbx"]
     return paths
 
 
-def run_check(motion: object, workdir: Path, blender: str = "blender", timeout_s: float = 300.0) -> dict:
-    """Export `motion` to `workdir` (GLB, BVH, FBX), import each in Blender, return the comparison (`compare`)."""
-    paths = write_exports(motion, workdir, blender)
+def run_check(motion: object, workdir: Path, blender: str = "blender", timeout_s: float = 300.0,
+              rig: str = "canonical") -> dict:
+    """Export `motion` to `workdir` (GLB, BVH, FBX) on the rig preset `rig`, import each in Blender, return the
+    comparison (`compare`)."""
+    from diffopt_core.io.rigs import rig_preset
+
+    preset = rig_preset(rig)
+    paths = write_exports(motion, workdir, blender, rig=rig)
     jobs = [{"file": str(paths[kind]), "track": True} for kind in KINDS]
-    measured = dict(zip(KINDS, run_blender_jobs(jobs, blender, timeout_s)))
+    tracked = [preset.bone_names[j] for j in JOINTS]
+    measured = dict(zip(KINDS, run_blender_jobs(jobs, blender, timeout_s, tracked)))
+    for m in measured.values():  # the checks read the joints by their canonical names
+        m["positions"] = {j: m["positions"][b] for j, b in zip(JOINTS, tracked)}
     root = [[float(v) for v in row] for row in motion.root_trans]
     result = compare(measured, root, float(motion.fps))
+    result["rig"] = rig
+    reference = json.loads((REPO / "tests" / "rigs" / f"{rig}.json").read_text())["bones"]
+    in_bvh = {n: (None if p == preset.root else p) for n, p in reference.items()
+              if n != preset.root and n not in {e[0] for e in preset.end_bones}}  # End Sites are no bones
+    for kind in KINDS:
+        arm = max(measured[kind]["armatures"], key=lambda a: len(a["bones"]))
+        row = result[kind]
+        row["top_bone"] = next((b for b, p in zip(arm["bones"], arm["parents"]) if p is None), None)
+        row["hierarchy_is_reference"] = dict(zip(arm["bones"], arm["parents"])) == (
+            in_bvh if kind == "bvh" else reference)
+        row["passed"] = row["passed"] and row["hierarchy_is_reference"]
+    result["passed"] = all(result[kind]["passed"] for kind in KINDS)
     result["fbx_bytes"] = paths["fbx"].stat().st_size
     return result
 
 
 def table(result: dict) -> str:
     """The short table the docs record: per file, bones, frames, scene range and rate, root path and errors."""
-    lines = ["| file | bones | frames | scene range | scene fps | max key offset | pelvis path | path error | "
+    lines = [f"rig: {result.get('rig', 'canonical')}",
+             "| file | bones | frames | scene range | scene fps | max key offset | pelvis path | path error | "
              "max root error | passed |", "|---|---|---|---|---|---|---|---|---|---|",
              f"| NPZ | 22 (+ root in GLB/FBX) | {result['npz']['frames']} | | {result['npz']['fps']:g} | | "
              f"{result['npz']['path_m']:.4f} m | | | |"]
@@ -183,8 +207,13 @@ def table(result: dict) -> str:
                          f"{r['scene_range'][1]} | {r['scene_fps']:.3f} | {r['max_key_offset_frames']:.1e} | "
                          f"{r['path_m']:.4f} m | {r['path_error_m'] * 1e6:.1f} um | "
                          f"{r['root_max_error_m'] * 1e6:.1f} um | {'yes' if r['passed'] else 'NO'} |")
-    names = result.get("fbx", result.get("glb", {})).get("bone_names", [])
-    return "\n".join(lines) + f"\nbones: {', '.join(names)}"
+    names = {kind: result[kind]["bone_names"] for kind in KINDS if kind in result}
+    out = "\n".join(lines)
+    for kind, bones in names.items():
+        r = result[kind]
+        out += (f"\n{kind.upper()} bones ({len(bones)}, top {r.get('top_bone')}, hierarchy = tests/rigs/"
+                f"{result.get('rig', 'canonical')}.json: {r.get('hierarchy_is_reference')}): {', '.join(bones)}")
+    return out
 
 
 def export_sizes(motion: object) -> dict:
@@ -212,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the result here")
     parser.add_argument("--blender", default=shutil.which("blender") or "blender")
     parser.add_argument("--sizes-only", action="store_true", help="print the export sizes only (no Blender)")
+    parser.add_argument("--rig", default="canonical",
+                        help="rig preset (canonical, mixamo, ue5, unity-humanoid) or 'all' for each in turn")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(REPO))
     if args.npz is not None:
@@ -226,11 +257,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.sizes_only:
         print(json.dumps(export_sizes(motion), indent=2))
         return 0
-    with tempfile.TemporaryDirectory() as tmp:
-        result = run_check(motion, args.out or Path(tmp), args.blender)
-    result["sizes"] = export_sizes(motion)
+    from diffopt_core.jobspec import RIGS
+
+    rigs = list(RIGS) if args.rig == "all" else [args.rig]
+    results = {}
+    for rig in rigs:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = (args.out / rig if len(rigs) > 1 else args.out) if args.out else Path(tmp)
+            results[rig] = run_check(motion, out, args.blender, rig=rig)
+        print(table(results[rig]) + "\n", flush=True)
+    if rigs == ["canonical"]:
+        results["canonical"]["sizes"] = export_sizes(motion)
+    result = results[rigs[0]] if len(rigs) == 1 else {"rigs": results,
+                                                     "passed": all(r["passed"] for r in results.values())}
     text = json.dumps(result, indent=2)
-    print(table(result) + "\n")
     print(text)
     if args.json:
         args.json.write_text(text + "\n")

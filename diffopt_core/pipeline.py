@@ -213,13 +213,13 @@ def export_configs(run: RunConfig) -> RunConfig:
     changes: dict[str, Any] = {}
     if "glb" in run.options.exports or "fbx" in run.options.exports:
         from diffopt_core.io.glb import GlbConfig
-        changes["glb"] = GlbConfig()
+        changes["glb"] = GlbConfig(rig=run.options.rig)
     if "fbx" in run.options.exports:
         from diffopt_core.io.fbx import FbxConfig
         changes["fbx"] = FbxConfig()
     if "bvh" in run.options.exports:
         from diffopt_core.io.bvh_writer import BvhConfig
-        changes["bvh"] = BvhConfig(sidecar=False)
+        changes["bvh"] = BvhConfig(sidecar=False, rig=run.options.rig)
     return dataclasses.replace(run, **changes)
 
 
@@ -247,8 +247,10 @@ def _export(export: str, motion: Any, fit_report: dict, track_summary: dict | No
                                lambda p: export_fbx(motion, p, body_mesh_for(motion, body), run.glb, run.fbx))]
     if export == "bvh":
         from diffopt_core.io.bvh_writer import bvh_metadata, export_bvh
+        from diffopt_core.io.glb import body_mesh_for
         meta = json.dumps(bvh_metadata(motion, run.bvh), indent=2)  # units and axes: BVH has no place for them
-        return [write_artifact(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, run.bvh)),
+        return [write_artifact(out_dir, "motion.bvh",
+                               lambda p: export_bvh(motion, p, run.bvh, body_mesh_for(motion, body))),
                 write_artifact(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
     if export == "report":
         return [write_report(out_dir, run, fit_report, track_summary)]

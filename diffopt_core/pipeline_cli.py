@@ -11,8 +11,8 @@ import argparse
 from pathlib import Path
 
 from diffopt_core.body.canonical import BODY_MODEL_NAME
-from diffopt_core.jobspec import (DEFAULT_EXPORTS, DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_THREADS, EXPORTS,
-                                  FOOT_LOCK_MODES, PRESETS, PipelineOptions, parse_exports)
+from diffopt_core.jobspec import (DEFAULT_EXPORTS, DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_RIG, DEFAULT_THREADS,
+                                  EXPORTS, FOOT_LOCK_MODES, PRESETS, RIGS, PipelineOptions, parse_exports)
 from diffopt_core.video.cli import add_video_options
 
 
@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                    f"{','.join(DEFAULT_EXPORTS)}; fbx needs blender on PATH)")
     r.add_argument("--foot-lock", default=DEFAULT_FOOT_LOCK, choices=FOOT_LOCK_MODES,
                    help=f"foot contacts from the body odometer in the fit (default {DEFAULT_FOOT_LOCK})")
+    r.add_argument("--rig", default=DEFAULT_RIG, choices=RIGS,
+                   help=f"skeleton of the GLB, BVH and FBX: bone names, hierarchy, rest pose (default {DEFAULT_RIG}; "
+                        "docs/exports.md)")
     r.add_argument("--body", default=BODY_MODEL_NAME, metavar="NAME",
                    help="body model: the shipped one or a name installed by `diffopt body import-smpl`")
     r.set_defaults(func=_run)
@@ -37,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run_options(args: argparse.Namespace) -> PipelineOptions:
     """The job spec of a `diffopt run` command line."""
     return PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
-                           exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock)
+                           exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock,
+                           rig=args.rig)
 
 
 def _run(args: argparse.Namespace) -> int:

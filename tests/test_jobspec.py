@@ -46,11 +46,13 @@ def test_every_layer_lists_the_spec_names() -> None:
     for names, api, form_enum, cli in (
             (jobspec.PRESETS, api_enum("preset"), form["preset"]["enum"], choices_of(subcommand("run"), "preset")),
             (jobspec.FOOT_LOCK_MODES, api_enum("foot_lock"), form["foot_lock"]["enum"],
-             choices_of(subcommand("run"), "foot_lock"))):
+             choices_of(subcommand("run"), "foot_lock")),
+            (jobspec.RIGS, api_enum("rig"), form["rig"]["enum"], choices_of(subcommand("run"), "rig"))):
         assert api == tuple(form_enum) == cli == names
     assert choices_of(subcommand("fit"), "preset") == tuple(PRESET_ITERS) == jobspec.PRESETS
     assert choices_of(subcommand("fit"), "foot_lock") == jobspec.FOOT_LOCK_MODES
     assert api_enum("exports") == jobspec.EXPORTS
+    assert choices_of(subcommand("export"), "rig") == jobspec.RIGS
 
 
 def test_every_layer_caps_the_frame_rate_at_the_spec(tmp_path: Path) -> None:

@@ -72,10 +72,13 @@ def test_create_bundle_job_and_read_it_back(api: Api) -> None:
     second = api.post(bundle_bytes(frames=20), options='{"preset": "best", "trim_end_s": 0.5, "foot_lock": "off"}').json()
     assert second["queue_position"] == 1 and second["options"]["trim_end_s"] == 0.5
     assert second["options"]["foot_lock"] == "off"
+    assert job["options"]["rig"] == "canonical"
+    third = api.post(bundle_bytes(frames=16), rig="mixamo").json()
+    assert third["options"]["rig"] == "mixamo"
     got = api.client.get(f"/v1/jobs/{job['id']}", headers=api.h()).json()
     assert got["id"] == job["id"] and got["status"] == "queued"
     files, count = api.leftovers()
-    assert count == 2 and sorted(p.name for p in files) == sorted(f"{j['id']}.npz" for j in (job, second))
+    assert count == 3 and sorted(p.name for p in files) == sorted(f"{j['id']}.npz" for j in (job, second, third))
 
 
 def test_real_videos_are_admitted_with_their_properties(api: Api, shared_data: Path) -> None:
@@ -140,6 +143,7 @@ def test_bad_inputs_get_the_right_status_and_leave_nothing(api: Api, shared_data
         assert_problem(api.post(bundle_bytes(), preset="turbo"), 422, "preset")
         assert_problem(api.post(bundle_bytes(), trim_start_s="3", trim_end_s="1"), 422, "trim_end_s")
         assert_problem(api.post(bundle_bytes(), foot_lock="always"), 422, "foot_lock")
+        assert_problem(api.post(bundle_bytes(), rig="maya"), 422, "rig")
     elif case == "unknown_body_model":  # only bodies the operator installed (settings.body_models) are accepted
         assert_problem(api.post(bundle_bytes(), body_model="smpl-neutral"), 422, "'smpl-neutral' is not installed",
                        "anny-canonical-22")

@@ -78,7 +78,7 @@ def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> N
     (tmp_path / "in.npz").write_bytes(bundle_bytes())
     iters = {"warmup": 2, "guidance": 1, "finetune": 1}
     run_pipeline(tmp_path / "in.npz", tmp_path / "run",
-                 PipelineOptions(preset="fast", exports=("report", "bvh"), fit_overrides={"iters": iters}))
+                 PipelineOptions(preset="fast", exports=("report", "bvh"), fit_overrides={"iters": iters}, rig="ue5"))
     assert main(["fit", str(tmp_path / "in.npz"), "--out", str(tmp_path / "fit"), "--preset", "fast",
                  "--iters", "2", "1", "1", "--quiet"]) == 0
     run, fit = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("run", "fit"))
@@ -89,6 +89,9 @@ def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> N
     assert run["config"]["fit"] == fit["config"]["fit"] and run["config"]["fit"]["iters"] == iters
     assert run["config"]["sds"] == fit["config"]["sds"] and run["config"]["sds"]["t_max"] > 0
     assert run["config"]["bvh"]["sidecar"] is False and fit["config"]["bvh"] is None  # only what was written
+    assert run["config"]["options"]["rig"] == run["config"]["bvh"]["rig"] == "ue5"  # the rig is recorded ...
+    assert "JOINT spine_01" in (tmp_path / "run" / "motion.bvh").read_text()  # ... and used
+    assert json.loads((tmp_path / "run" / "motion.bvh.json").read_text())["rig"] == "ue5"
     assert set(run["fit"]) == set(fit["fit"]) and run["fit"]["stages"]
 
 

@@ -21,6 +21,8 @@ What it does, in this order:
   the BVH and FBX importers' own start), and put on the nearest frame when within 0.01 of it (float32 times).
 - Sets the scene range to the imported keys' first and last frame (the BVH importer leaves 1-250 for a short
   clip and adds one frame to a long one; the glTF importer does not touch it).
+- GLB: the armature rests in the nodes' rest pose (a rig preset's T-pose; `guess_original_bind_pose` off) and
+  its bones get the rig's names from `asset.extras.bone_names` (`mixamorig:Hips`: glTF names cannot hold `:`).
 - BVH: scale from the sidecar's `units_per_metre` (else 0.01, centimetres), Forward -Z, Up Y (the writer's axes).
 - `--fbx PATH`: a binary FBX of the armature, the skinned meshes and the camera, the animation baked on every
   frame of the scene range, Y up, 1 unit = 1 m (`UnitScaleFactor` 100).
@@ -181,7 +183,10 @@ def import_motion(path: str | Path, frame_start: int = 1) -> dict:
         extras = glb_extras(path) if kind == "glb" else {}
         fps = float(extras.get("fps") or scene.render.fps / scene.render.fps_base)
         scene.render.fps, scene.render.fps_base = scene_rate(fps)[0], 1.0  # the importer: time x render.fps
-        bpy.ops.import_scene.gltf(filepath=str(path))
+        # The armature's rest = the nodes' rest pose (a rig preset's T-pose), not the mesh's bind pose (the
+        # A-pose its inverse bind matrices encode); Blender re-binds the mesh there. Canonical: the same pose.
+        bpy.ops.import_scene.gltf(filepath=str(path), guess_original_bind_pose=False)
+        _rename_bones(extras.get("bone_names") or {})
         scale = fps / scene.render.fps
         _set_rate(scene, fps)
     elif kind == "bvh":
@@ -203,6 +208,17 @@ def import_motion(path: str | Path, frame_start: int = 1) -> dict:
     scene.frame_start, scene.frame_end = first, last
     scene.frame_set(first)
     return summary(path, fps, actions, extras)
+
+
+def _rename_bones(names: dict) -> None:
+    """Give the bones the rig's own names (`asset.extras.bone_names`: glTF node name -> bone name, e.g.
+    mixamorigHips -> mixamorig:Hips); Blender renames the vertex groups and animation paths with them."""
+    import bpy
+
+    for arm in (o for o in bpy.context.scene.objects if o.type == "ARMATURE"):
+        for bone in arm.data.bones:
+            if names.get(bone.name, bone.name) != bone.name:
+                bone.name = names[bone.name]
 
 
 def _fbx_scale(actions: list, fps_base: float) -> float:  # type: ignore[type-arg]
@@ -233,6 +249,7 @@ def summary(path: Path, fps: float, actions: list, extras: dict) -> dict:  # typ
         "file_frames": extras.get("frames"), "keys": int(keys.size),
         "max_key_offset_frames": float(abs(keys - keys.round()).max()) if keys.size else 0.0,
         "armatures": [{"name": o.name, "bones": [b.name for b in o.data.bones],
+                       "parents": [b.parent.name if b.parent else None for b in o.data.bones],
                        "action_range": list(o.animation_data.action.frame_range)
                        if o.animation_data and o.animation_data.action else None} for o in arms],
         "meshes": sorted(o.name for o in scene.objects if o.type == "MESH"),

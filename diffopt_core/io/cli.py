@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from diffopt_core.jobspec import DEFAULT_RIG, RIGS
+
 FORMATS = ("glb", "bvh", "fbx")
 
 
@@ -17,19 +19,20 @@ def _export(args: argparse.Namespace) -> int:
     from diffopt_core.cli import body_dir_from_env
     from diffopt_core.io.bvh_writer import BvhConfig, export_bvh
     from diffopt_core.io.fbx import FbxConfig, export_fbx, find_blender
-    from diffopt_core.io.glb import body_mesh_for, export_glb
+    from diffopt_core.io.glb import GlbConfig, body_mesh_for, export_glb
     from diffopt_core.io.motion import load_motion
 
     if args.format == "fbx":
         find_blender(args.blender)  # before loading anything
     motion = load_motion(args.motion)
     out = args.out or Path(args.motion).with_suffix(f".{args.format}")
+    mesh = body_mesh_for(motion, body_for(str(motion.body_model) or None, body_dir_from_env()))
     if args.format == "bvh":
-        size = export_bvh(motion, out, BvhConfig(units=args.units))
+        size = export_bvh(motion, out, BvhConfig(units=args.units, rig=args.rig, tpose_frame=args.tpose_frame), mesh)
     else:
-        mesh = body_mesh_for(motion, body_for(str(motion.body_model) or None, body_dir_from_env()))
-        size = export_glb(motion, out, mesh) if args.format == "glb" else \
-            export_fbx(motion, out, mesh, config=FbxConfig(blender=args.blender))
+        glb = GlbConfig(rig=args.rig)
+        size = export_glb(motion, out, mesh, glb) if args.format == "glb" else \
+            export_fbx(motion, out, mesh, glb, FbxConfig(blender=args.blender))
     print(f"{out}\t{size} bytes")
     return 0
 
@@ -43,5 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("motion", type=Path, help="motion.npz (docs/motion.md)")
     e.add_argument("--out", type=Path, help="output file (default: the motion's name with the format's suffix)")
     e.add_argument("--units", choices=("cm", "m"), default="cm", help="BVH length unit (default cm)")
+    e.add_argument("--rig", default=DEFAULT_RIG, choices=RIGS,
+                   help=f"skeleton: bone names, hierarchy and rest pose (default {DEFAULT_RIG}; docs/exports.md)")
+    e.add_argument("--tpose-frame", action="store_true",
+                   help="BVH: frame 0 is the rig's rest pose (all angles 0), the motion starts at frame 1")
     e.add_argument("--blender", default="blender", help="Blender executable for fbx (default: blender on PATH)")
     e.set_defaults(func=_export)
