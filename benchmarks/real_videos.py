@@ -13,6 +13,8 @@ written after every video, so an interrupted run continues. Per video:
   skate_ms                                    mean planar speed of foot points near the floor on two consecutive frames
   ankle_low_m                                 lowest ankle height minus the rest ankle height
   reprojection_px                             mean 2D error of the fit against the detections
+  cadence_steps_s, step_m                     steps per second from the 2D ankles alone (`cadence_steps_s`), and
+                                              net_speed_ms / cadence: metres per step
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, uniform_filter1d
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -60,6 +62,26 @@ def physics(m: MotionData) -> dict[str, float]:
     }
 
 
+def cadence_steps_s(keypoints: np.ndarray, fps: float) -> float:
+    """Steps per second from the 2D detections alone: the stride frequency is the dominant one (0.25-2 Hz) of the
+    two ankles' image offset (x and y, less its 2.5 s running mean), two steps per stride. A check on the recovered
+    pace that uses neither the fit nor the camera: speed / cadence is the step length (about 0.5-0.8 m at a walk,
+    1-2 m running), and a cadence far below a person's (1.6-2 steps/s walking, 2.5-3 running) means slow motion."""
+    left, right = keypoints[:, 15], keypoints[:, 16]  # COCO ankles
+    seen = (left[:, 2] > 0) & (right[:, 2] > 0)
+    if seen.sum() < 2 * fps:
+        return float("nan")
+    n = 8 * len(seen)  # zero-padded: a finer frequency grid
+    power = np.zeros(n // 2 + 1)
+    for axis in (0, 1):
+        d = np.interp(np.arange(len(seen)), np.flatnonzero(seen), left[seen, axis] - right[seen, axis])
+        d = (d - uniform_filter1d(d, max(1, int(2.5 * fps)), mode="nearest")) * np.hanning(len(d))
+        power += np.abs(np.fft.rfft(d, n)) ** 2
+    freq = np.fft.rfftfreq(n, 1.0 / fps)
+    band = (freq >= 0.25) & (freq <= 2.0)
+    return float(2.0 * freq[band][power[band].argmax()])
+
+
 def _bundle(video: Path) -> Path:
     out = ROOT / "runs" / "videos" / video.stem / "bundle.npz"
     if not out.is_file():
@@ -88,6 +110,7 @@ def run(preset: str, label: str, overrides: dict, videos: list[Path]) -> Path:
         result = fit(bundle, fit_preset(preset, **overrides), prior)
         row = physics(result.motion)
         row.update(reprojection_px=result.report["reprojection_px"], fit_s=round(time.perf_counter() - t0, 1),
+                   cadence_steps_s=cadence_steps_s(bundle.keypoints, bundle.fps),
                    warnings=result.report["warnings"], start=result.report.get("start"))
         doc["videos"][video.stem] = row
         dest.write_text(json.dumps(doc, indent=1))
@@ -100,10 +123,12 @@ def run(preset: str, label: str, overrides: dict, videos: list[Path]) -> Path:
 def table(path: Path) -> str:
     doc = json.loads(path.read_text())
     cols = ("net_m", "path_m", "net_speed_ms", "mean_speed_ms", "camera_path_m", "near_floor_share", "skate_ms",
-            "ankle_low_m", "reprojection_px")
+            "ankle_low_m", "reprojection_px", "cadence_steps_s", "step_m")
     lines = ["| video | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
     for name, row in sorted(doc["videos"].items()):
-        lines.append(f"| {name} | " + " | ".join(f"{row[c]:.2f}" for c in cols) + " |")
+        if "cadence_steps_s" in row:  # metres per step at the recovered net speed
+            row = {**row, "step_m": row["net_speed_ms"] / row["cadence_steps_s"]}
+        lines.append(f"| {name} | " + " | ".join(f"{row[c]:.2f}" if c in row else "" for c in cols) + " |")
     return "\n".join(lines)
 
 
@@ -114,7 +139,18 @@ def main() -> int:
     ap.add_argument("--overrides", default="{}", help="JSON FitConfig overrides")
     ap.add_argument("--videos", nargs="*", default=None, help="names (stems) to run; default all")
     ap.add_argument("--table", type=Path, default=None, help="print the Markdown table of a results file")
+    ap.add_argument("--fill-cadence", type=Path, default=None,
+                    help="add cadence_steps_s to a results file from the cached bundles (runs/videos/*/bundle.npz)")
     args = ap.parse_args()
+    if args.fill_cadence:
+        from diffopt_core.io.bundle import load_bundle
+
+        doc = json.loads(args.fill_cadence.read_text())
+        for name, row in doc["videos"].items():
+            b = load_bundle(ROOT / "runs" / "videos" / name / "bundle.npz")
+            row["cadence_steps_s"] = cadence_steps_s(b.keypoints, b.fps)
+        args.fill_cadence.write_text(json.dumps(doc, indent=1))
+        args.table = args.fill_cadence
     if args.table:
         print(table(args.table))
         return 0
