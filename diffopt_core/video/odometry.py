@@ -59,6 +59,11 @@ class OdometryConfig:
     """A camera that is not static but turns less than this and (almost) never translates is 'near-static'."""
     seed: int = 0
     """RANSAC sampling seed (results are deterministic)."""
+    floor_features: int = 100
+    """Extra corners in the lower image (`ground.lower_share`), where the floor is: its texture is often weak beside
+    the background's corners, and the metric scale needs it tracked."""
+    floor_quality_level: float = 0.001
+    """Their Shi-Tomasi quality relative to the best corner there."""
     ground: GroundConfig = GroundConfig()
     """The floor plane seen between keyframe and frame, which gives the translation a metric scale."""
 
@@ -197,9 +202,17 @@ class VisualOdometry:
 
     def _new_keyframe(self, gray: np.ndarray, box: np.ndarray | None, R: np.ndarray, t: np.ndarray) -> None:
         c = self.config
-        pts = cv2.goodFeaturesToTrack(gray, c.max_features, c.quality_level, c.min_distance_px,
-                                      mask=_person_mask(gray.shape, box, c.person_margin))
-        self._kf_pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2)
+        mask = _person_mask(gray.shape, box, c.person_margin)
+        pts = cv2.goodFeaturesToTrack(gray, c.max_features, c.quality_level, c.min_distance_px, mask=mask)
+        pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2)
+        if c.floor_features > 0:  # the floor's weaker texture, below strong background corners
+            mask[: int(c.ground.lower_share * gray.shape[0])] = 0
+            for x, y in pts:
+                cv2.circle(mask, (int(x), int(y)), int(c.min_distance_px), 0, -1)
+            low = cv2.goodFeaturesToTrack(gray, c.floor_features, c.floor_quality_level, c.min_distance_px, mask=mask)
+            if low is not None:
+                pts = np.concatenate((pts, low.reshape(-1, 2)))
+        self._kf_pts = pts
         self._cur = self._kf_pts.copy()
         self._kf_count = max(1, len(self._kf_pts))
         self._kf_R, self._kf_t = R, t
