@@ -12,7 +12,8 @@ import torch
 from diffopt_core.body.model import load_body
 from diffopt_core.eval.alignment import yaw_matrix
 from diffopt_core.eval.clips import clip_name, load_mocap_clip, most_dynamic_start, segments
-from diffopt_core.eval.ground_truth import BONE_CHILDREN, BONE_PARENTS, MocapClip, build_ground_truth, fit_shape
+from diffopt_core.body.shape_fit import fit_shape
+from diffopt_core.eval.ground_truth import BONE_CHILDREN, BONE_PARENTS, MocapClip, build_ground_truth
 from diffopt_core.eval.inputs import measure_inputs
 from diffopt_core.eval.scenario import make_scenario, true_coco_points
 from diffopt_core.eval.scenario_config import (CameraConfig, KeypointNoiseConfig, PoseNoiseConfig, SlamConfig,
@@ -136,8 +137,7 @@ def test_shape_fit_recovers_body_bone_lengths():
     body = load_body()
     s0 = torch.tensor([0.5, -0.3, 0.2, 0.0, 0.1, -0.2, 0.0, 0.1, 0.0, 0.0], dtype=torch.float64)
     r = body.rest_joints(s0)
-    shape, resid = fit_shape((r[BONE_CHILDREN] - r[BONE_PARENTS]).norm(dim=-1).numpy(), body)
-    assert resid < 2.0
+    assert fit_shape((r[BONE_CHILDREN] - r[BONE_PARENTS]).norm(dim=-1).numpy(), body).rms_mm < 2.0
     gt = build_ground_truth(MocapClip("body", 30.0, np.repeat(r.numpy()[None], 5, 0)), 30.0, body=body)
     assert gt.fk_residual_mm < 2.0 and gt.bone_residual_mm < 2.0
 

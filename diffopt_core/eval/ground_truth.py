@@ -1,11 +1,11 @@
 """Ground-truth motion of a benchmark scenario: a mocap clip carried onto the canonical body.
 
 The clip's canonical joints (from `diffopt_core.mocap`) fix the bone lengths; the canonical body's shape is
-fitted to them (least squares on the 21 rest bone lengths), then `body.ik.joints_to_local_rotmats` gives local
-rotations on that skeleton and forward kinematics gives the ground-truth joints. The ground truth is therefore
-exactly representable by the fit, and two residuals say how far it is from the raw mocap: the bone-length
-residual of the shape fit and the FK residual (the joint distance between FK and the mocap joints; the floor
-below which no method's MPJPE against the raw mocap could go).
+fitted to them (`body.shape_fit.fit_shape`: plain least squares on the 21 rest bone lengths), then
+`body.ik.joints_to_local_rotmats` gives local rotations on that skeleton and forward kinematics gives the
+ground-truth joints. The ground truth is therefore exactly representable by the fit, and two residuals say how far
+it is from the raw mocap: the bone-length residual of the shape fit and the FK residual (the joint distance between
+FK and the mocap joints; the floor below which no method's MPJPE against the raw mocap could go).
 World: +Y up, metres, the clip's floor at y = 0. Local rotations: [:, 0] is `R_world_from_pelvis`.
 """
 
@@ -19,6 +19,7 @@ import torch
 from diffopt_core.body.canonical import NUM_JOINTS, PARENTS
 from diffopt_core.body.ik import joints_to_local_rotmats
 from diffopt_core.body.model import CanonicalBody, load_body
+from diffopt_core.body.shape_fit import fit_shape
 from diffopt_core.eval.alignment import EvalInputError
 
 BONE_CHILDREN = [c for c in range(NUM_JOINTS) if PARENTS[c] >= 0]
@@ -75,34 +76,6 @@ def bone_lengths(joints: np.ndarray) -> np.ndarray:
     return np.median(np.linalg.norm(joints[:, BONE_CHILDREN] - joints[:, BONE_PARENTS], axis=-1), axis=0)
 
 
-def fit_shape(target_lengths: np.ndarray, body: CanonicalBody, reg: float = 1e-4,
-              iters: int = 30) -> tuple[np.ndarray, float]:
-    """Shape coefficients whose rest bone lengths best match `target_lengths` (21,): (shape, RMS residual in mm).
-
-    Minimises sum (l_b(shape) - L_b)^2 + reg |shape|^2 by damped Gauss-Newton; rest joints are linear in the
-    shape, so only their rows of the shape space are used.
-    """
-    V = body.num_vertices
-    j_mean = body.mean[V:V + NUM_JOINTS].numpy()
-    j_basis = body.basis[:, V:V + NUM_JOINTS].numpy()  # (S, 22, 3)
-    d_mean = j_mean[BONE_CHILDREN] - j_mean[BONE_PARENTS]  # (21, 3)
-    d_basis = j_basis[:, BONE_CHILDREN] - j_basis[:, BONE_PARENTS]  # (S, 21, 3)
-    target = np.asarray(target_lengths, dtype=np.float64)
-    shape = np.zeros(body.num_shape)
-    for _ in range(iters):
-        d = d_mean + np.einsum("s,sbc->bc", shape, d_basis)
-        length = np.linalg.norm(d, axis=-1)
-        r = length - target
-        Jac = np.einsum("bc,sbc->bs", d / length[:, None], d_basis)  # (21, S)
-        step = np.linalg.solve(Jac.T @ Jac + (reg + 1e-6) * np.eye(shape.size), -(Jac.T @ r + reg * shape))
-        shape = shape + step
-        if np.abs(step).max() < 1e-10:
-            break
-    d = d_mean + np.einsum("s,sbc->bc", shape, d_basis)
-    resid = np.linalg.norm(d, axis=-1) - target
-    return shape, float(np.sqrt(np.mean(resid ** 2)) * 1000.0)
-
-
 def build_ground_truth(clip: MocapClip, fps: float, start: int = 0, num_frames: int | None = None,
                        body: CanonicalBody | None = None) -> GroundTruth:
     """Resample the clip to `fps`, take frames [start, start + num_frames), fit the shape and the rotations."""
@@ -115,7 +88,8 @@ def build_ground_truth(clip: MocapClip, fps: float, start: int = 0, num_frames: 
         raise EvalInputError(f"{clip.name}: frames [{start}, {end}) are outside the clip's {joints.shape[0]} "
                              f"frames at {fps:g} fps (need at least 4)")
     joints = joints[start:end]
-    shape, bone_res = fit_shape(bone_lengths(joints), body)
+    found = fit_shape(bone_lengths(joints), body)
+    shape, bone_res = found.shape, found.rms_mm
     rest = body.rest_joints(torch.from_numpy(shape))
     target = torch.from_numpy(joints)
     with torch.no_grad():
