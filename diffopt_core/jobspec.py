@@ -30,6 +30,8 @@ FOOT_LOCK_MODES = ("off", "auto", "strict")
 INPUT_KINDS = ("video", "bundle")
 MAX_FPS = 240.0
 """Highest frame rate of an input, of a bundle and of an fps override."""
+HEIGHT_RANGE_M = (0.5, 2.5)
+"""A stated subject height (the job option `height_m`, `--height-m`, a bundle's `height_m`) lies in this range."""
 ZIP_MAGIC = b"PK\x03\x04"
 """First bytes of a ZIP archive, hence of a NumPy `.npz` track bundle."""
 DEFAULT_PRESET = "default"
@@ -57,6 +59,8 @@ class PipelineOptions:
     """Artifacts to write (`EXPORTS`); motion.npz is always written."""
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Foot contacts in the fit: one of `FOOT_LOCK_MODES`."""
+    height_m: float | None = None
+    """The subject's height in metres, if the user knows it (`HEIGHT_RANGE_M`); None = estimated from the video."""
     fit_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     """Nested FitConfig overrides passed to `fit_preset` (e.g. {"iters": {"warmup": 10}})."""
 
@@ -84,6 +88,14 @@ class PipelineOptions:
             raise ConfigError(f"unknown export(s) {unknown}; choose from {list(EXPORTS)}")
         if self.fps is not None and not 0 < self.fps <= MAX_FPS:
             raise ConfigError(f"fps override {self.fps} is outside (0, {MAX_FPS:g}]")
+        check_height(self.height_m)
+
+
+def check_height(height_m: float | None) -> None:
+    """ConfigError unless `height_m` is None or a number of metres within `HEIGHT_RANGE_M`."""
+    lo, hi = HEIGHT_RANGE_M
+    if height_m is not None and not (isinstance(height_m, (int, float)) and lo <= height_m <= hi):
+        raise ConfigError(f"height {height_m} m is outside [{lo:g}, {hi:g}] m")
 
 
 def parse_exports(text: str | None) -> tuple[str, ...]:

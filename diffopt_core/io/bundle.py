@@ -17,7 +17,7 @@ from diffopt_core.body.canonical import NUM_COCO, NUM_JOINTS
 from diffopt_core.errors import BundleError
 from diffopt_core.geometry.arrays import axis_angle_to_rotmat
 from diffopt_core.io.atomic import save_npz_atomic
-from diffopt_core.jobspec import MAX_FPS
+from diffopt_core.jobspec import HEIGHT_RANGE_M, MAX_FPS
 
 FORMAT_VERSION = 1
 FOCAL_RANGE = (0.1, 20.0)  # in units of the image width
@@ -252,8 +252,8 @@ def _optional_fields(arrays: Mapping[str, np.ndarray], T: int, problems: list[st
         out["body_shape"] = s
     if "height_m" in arrays:
         h = _scalar("height_m", arrays, float, "a number in metres", problems)
-        if h is not None and not 0.5 <= h <= 2.5:
-            problems.append(f"'height_m' is {h}, expected 0.5..2.5 m")
+        if h is not None and not HEIGHT_RANGE_M[0] <= h <= HEIGHT_RANGE_M[1]:
+            problems.append(f"'height_m' is {h}, expected {HEIGHT_RANGE_M[0]:g}..{HEIGHT_RANGE_M[1]:g} m")
         out["height_m"] = h
     if "cam_trust" in arrays:
         w = _as_float("cam_trust", arrays, problems)

@@ -21,10 +21,12 @@ from diffopt_core.video.keypoints import MP_INDEX
 
 _J = JOINT_INDEX
 _M = MP_INDEX
-_DIRECT = {"left_hip": "left_hip", "right_hip": "right_hip", "left_knee": "left_knee", "right_knee": "right_knee",
-           "left_ankle": "left_ankle", "right_ankle": "right_ankle", "left_shoulder": "left_shoulder",
-           "right_shoulder": "right_shoulder", "left_elbow": "left_elbow", "right_elbow": "right_elbow",
-           "left_wrist": "left_wrist", "right_wrist": "right_wrist"}
+DIRECT_LANDMARKS = {
+    "left_hip": "left_hip", "right_hip": "right_hip", "left_knee": "left_knee", "right_knee": "right_knee",
+    "left_ankle": "left_ankle", "right_ankle": "right_ankle", "left_shoulder": "left_shoulder",
+    "right_shoulder": "right_shoulder", "left_elbow": "left_elbow", "right_elbow": "right_elbow",
+    "left_wrist": "left_wrist", "right_wrist": "right_wrist"}
+"""Canonical joint -> the MediaPipe landmark it is taken from as it is (the body's subject estimate measures these)."""
 _LOWER = ("pelvis", "spine1")
 _UPPER = ("spine3", "neck", "left_collar", "right_collar")
 
@@ -61,7 +63,7 @@ def landmarks_to_canonical_joints(world: np.ndarray, rest_joints: np.ndarray) ->
     rest = np.asarray(rest_joints, dtype=np.float64)
     T = lm.shape[0]
     out = np.zeros((T, NUM_JOINTS, 3))
-    for j_name, m_name in _DIRECT.items():
+    for j_name, m_name in DIRECT_LANDMARKS.items():
         out[:, _J[j_name]] = lm[:, _M[m_name]]
     for side in ("left", "right"):
         heel, toe = lm[:, _M[f"{side}_heel"]], lm[:, _M[f"{side}_foot_index"]]

@@ -2,7 +2,8 @@
 
 One pass over the frames: each downscaled frame goes through MediaPipe Pose, then through the odometry with the
 person's box masked out. Afterwards the landmarks are turned into COCO-17 keypoints, the initial articulation
-(R_cam_from_pelvis at index 0) and pelvis positions in the camera (metres), and the cameras are expressed in a
+(R_cam_from_pelvis at index 0), pelvis positions in the camera (metres) and the subject's body shape from the
+metric landmarks' bone lengths (`diffopt_core.video.subject`), and the cameras are expressed in a
 world whose +Y is the estimated up (`diffopt_core.video.gravity`). Intrinsics: from `TrackConfig.intrinsics` when
 given, else a pinhole with the principal point at the image centre and a focal length from `fov_deg` across the
 longer image side (the file carries no intrinsics that OpenCV can read).
@@ -20,6 +21,7 @@ import numpy as np
 from diffopt_core.errors import VideoError
 from diffopt_core.geometry.arrays import fill_gaps
 from diffopt_core.io.bundle import TrackBundle, validate_bundle_arrays
+from diffopt_core.jobspec import check_height
 from diffopt_core.video.decode import DecodeConfig, VideoInfo, expected_frames, iter_frames, output_fps, probe_video
 from diffopt_core.video.ground import floor_scales, metric_camera_path
 from diffopt_core.video.gravity import GravityConfig, align_cameras, estimate_up, world_from_up
@@ -27,6 +29,7 @@ from diffopt_core.video.keypoints import MP_INDEX, LandmarkTrack, PoseConfig, Po
 from diffopt_core.video.odometry import CameraTrack, OdometryConfig, VisualOdometry
 from diffopt_core.video.skeleton import (fill_missing, initial_articulation, landmarks_to_canonical_joints,
                                          ray_rotation, solve_root_translation)
+from diffopt_core.video.subject import SubjectConfig, SubjectEstimate, estimate_subject
 
 DEFAULT_FOV_DEG = 60.0
 
@@ -49,6 +52,10 @@ class TrackConfig:
     """fx, fy, cx, cy in full-resolution pixels; overrides `fov_deg`."""
     preview_frames: int = 8
     """Frames kept for the contact sheet."""
+    subject: SubjectConfig = SubjectConfig()
+    """How the subject's shape and height are estimated from the landmarks (`video.subject`)."""
+    height_m: float | None = None
+    """The subject's height as the user states it (metres); None = from the landmarks (`subject.scale`)."""
 
 
 @dataclass
@@ -68,6 +75,8 @@ class TrackResult:
     """(frame index, downscaled BGR image, scale, (17, 3) keypoints) for the contact sheet."""
     camera_scale: dict = field(default_factory=dict)
     """How the translation got its metric scale: source "floor" (`video.ground`) or "none", frames measured."""
+    subject: SubjectEstimate | None = None
+    """The subject's body estimated from the landmarks (the bundle's `body_shape`)."""
 
     def summary(self) -> dict:
         """JSON-able numbers describing the track."""
@@ -85,6 +94,7 @@ class TrackResult:
             "median_flow_px": float(np.median(self.camera.flow_px[1:])) if T > 1 else 0.0,
             "keyframes": self.camera.num_keyframes, "up_source": self.up_source,
             "camera_scale": self.camera_scale,
+            "subject": None if self.subject is None else self.subject.summary(),
             "timings_s": self.timings_s,
         }
 
@@ -147,7 +157,9 @@ def _run_frames(path: str | Path, info: VideoInfo, config: TrackConfig, K: np.nd
 
 def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
                          on_progress: Callable[[int, int], None] | None = None) -> TrackResult:
-    """Track one person in a video; raises VideoError for unreadable input or when nobody is found."""
+    """Track one person in a video; raises VideoError for unreadable input or when nobody is found, ConfigError for
+    a stated height outside `jobspec.HEIGHT_RANGE_M`."""
+    check_height(config.height_m)
     info = probe_video(path)
     fps = output_fps(info, config.decode)
     K = _intrinsics(config, info.image_size)
@@ -162,7 +174,9 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
     world_cam[present] = np.einsum("tij,tnj->tni", ray_rotation(hip_px, intr[present]), lms.world[present])
     from diffopt_core.body.model import load_body  # noqa: PLC0415 (torch; only needed here)
 
-    rest = load_body().rest_joints().detach().double().numpy()
+    body = load_body()
+    rest = body.rest_joints().detach().double().numpy()
+    subject = estimate_subject(lms.world, lms.image[..., 2], body, config.subject, config.height_m)
     rotmats = initial_articulation(world_cam, present, rest)
     trans = solve_root_translation(world_cam, lms.image, intr)
     valid = np.isfinite(trans).all(1)
@@ -191,9 +205,12 @@ def track_video_detailed(path: str | Path, config: TrackConfig = TrackConfig(),
         arrays["init_root_cam"] = root_cam
     if t_metric is not None:
         arrays["cam_t_metric"] = np.bool_(True)
+    arrays["body_shape"] = subject.shape  # coefficients of the shipped body, as the IK above
+    if config.height_m is not None:
+        arrays["height_m"] = np.float64(config.height_m)
     bundle = validate_bundle_arrays(arrays, source=Path(path).name)
     previews = [(i, img, s, keypoints[i]) for i, img, s in kept]
-    return TrackResult(bundle, info, lms, cam, up, up_source, timings, previews, scale_info)
+    return TrackResult(bundle, info, lms, cam, up, up_source, timings, previews, scale_info, subject)
 
 
 SOLES = ("left_heel", "right_heel", "left_foot_index", "right_foot_index")
@@ -216,18 +233,21 @@ def _metric_translation(cam: CameraTrack, world_cam: np.ndarray, trans: np.ndarr
 
 
 def track_config(config: TrackConfig | None = None, *, fps: float | None = None, trim_start_s: float | None = None,
-                 trim_end_s: float | None = None) -> TrackConfig:
-    """`config` (default `TrackConfig()`) with the given frame rate and trim in place of its `decode` fields."""
+                 trim_end_s: float | None = None, height_m: float | None = None) -> TrackConfig:
+    """`config` (default `TrackConfig()`) with the given frame rate and trim in place of its `decode` fields, and
+    the stated height, if any."""
     import dataclasses  # noqa: PLC0415
 
     config = config or TrackConfig()
+    if height_m is not None:
+        config = dataclasses.replace(config, height_m=height_m)
     overrides = {k: v for k, v in (("fps", fps), ("start_s", trim_start_s), ("end_s", trim_end_s)) if v is not None}
     return dataclasses.replace(config, decode=dataclasses.replace(config.decode, **overrides)) if overrides else config
 
 
 def track_video(path: str | Path, config: TrackConfig | None = None, *, fps: float | None = None,
-                trim_start_s: float | None = None, trim_end_s: float | None = None,
+                trim_start_s: float | None = None, trim_end_s: float | None = None, height_m: float | None = None,
                 on_progress: Callable[[int, int], None] | None = None) -> TrackBundle:
-    """The bundle only; keyword overrides replace `config.decode` fields (`track_config`)."""
-    config = track_config(config, fps=fps, trim_start_s=trim_start_s, trim_end_s=trim_end_s)
+    """The bundle only; keyword overrides replace `config.decode` fields and the height (`track_config`)."""
+    config = track_config(config, fps=fps, trim_start_s=trim_start_s, trim_end_s=trim_end_s, height_m=height_m)
     return track_video_detailed(path, config, on_progress).bundle
