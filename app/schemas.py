@@ -11,7 +11,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
-from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, INPUT_KINDS, MAX_FPS, PRESETS, PipelineOptions
+from diffopt_core.jobspec import (EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, INPUT_KINDS, MAX_FPS, PRESETS,
+                                  PipelineOptions)
 
 SPEC = PipelineOptions()
 """The job spec's defaults."""
@@ -25,7 +26,7 @@ JOB_EXAMPLE = {
     "id": "3f0c2a9b8d7e4f6a9b1c2d3e4f5a6b7c", "status": "running", "stage": "fit:guidance", "progress": 42.5,
     "eta_s": 81.3, "frames": 180, "queue_position": None, "attempts": 1,
     "options": {"body_model": SPEC.body_model, "preset": SPEC.preset, "fps": None, "trim_start_s": None,
-                "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock},
+                "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock, "height_m": None},
     "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
               "info": {"frames": 178, "fps": 23.976, "width": 960, "height": 540, "rotation": 0}},
     "error": None, "created_at": "2026-12-16T17:00:00Z", "started_at": "2026-12-16T17:00:02Z",
@@ -39,7 +40,7 @@ class JobOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
         {"preset": "fast", "exports": ["npz", "glb"]},
-        {"body_model": "anny-canonical-22", "fps": 30, "trim_start_s": 1.0, "trim_end_s": 6.5}]})
+        {"body_model": "anny-canonical-22", "fps": 30, "trim_start_s": 1.0, "trim_end_s": 6.5, "height_m": 1.78}]})
 
     body_model: str = Field(SPEC.body_model, pattern=f"^{BODY_NAME_PATTERN}$")
     """Body model of the output skeleton: one of the server's `body_models` (a 422 lists them)."""
@@ -56,6 +57,9 @@ class JobOptions(BaseModel):
     names it otherwise)."""
     foot_lock: FootLock = SPEC.foot_lock
     """Foot contacts from the body odometer in the fit (recorded in report.json)."""
+    height_m: float | None = Field(None, ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])
+    """The subject's height in metres, if known: the body keeps the proportions estimated from the video (or the
+    bundle's shape) at this height; null = estimated too (report.json's `subject`)."""
 
     @field_validator("exports", mode="before")
     @classmethod

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from diffopt_core.body.canonical import BODY_MODEL_NAME
 from diffopt_core.errors import CancelledError, ConfigError, DiffoptError
 from diffopt_core.io.atomic import write_atomic
 from diffopt_core.io.bundle import TrackBundle, load_bundle
@@ -120,11 +121,14 @@ def write_artifact(out_dir: Path, name: str, write: Callable[[Path], Any]) -> Ar
 
 
 def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[PipelineProgress], None],
-                should_cancel: Callable[[], bool]) -> tuple[TrackBundle, TrackConfig | None, TrackResult | None]:
+                should_cancel: Callable[[], bool], body: Any
+                ) -> tuple[TrackBundle, TrackConfig | None, TrackResult | None]:
     if detect_input_kind(input_path) == "bundle":
         bundle = load_bundle(input_path)
         if options.fps is not None:
             bundle = dataclasses.replace(bundle, fps=float(options.fps))
+        if options.height_m is not None:
+            bundle = with_height(bundle, options.height_m, body)
         return trim_bundle(bundle, options.trim_start_s, options.trim_end_s), None, None
     from diffopt_core.video.track import track_config, track_video_detailed  # the front-end: cv2, keypoint models
 
@@ -133,9 +137,41 @@ def _load_input(input_path: Path, options: PipelineOptions, report: Callable[[Pi
             raise CancelledError("canceled during video tracking")
         report(PipelineProgress("track", done / max(total, 1), done, total, total))
 
-    config = track_config(fps=options.fps, trim_start_s=options.trim_start_s, trim_end_s=options.trim_end_s)
+    config = track_config(fps=options.fps, trim_start_s=options.trim_start_s, trim_end_s=options.trim_end_s,
+                          height_m=options.height_m)
     result = track_video_detailed(input_path, config, on_progress=on_track)
+    if body.name != BODY_MODEL_NAME:  # the front-end's shape is the shipped body's: estimate it on the fit's body
+        from diffopt_core.video.subject import estimate_subject
+
+        lms = result.landmarks
+        subject = estimate_subject(lms.world, lms.image[..., 2], body, config.subject, options.height_m)
+        result = dataclasses.replace(result, subject=subject,
+                                     bundle=dataclasses.replace(result.bundle, body_shape=subject.shape))
     return result.bundle, config, result
+
+
+def with_height(bundle: TrackBundle, height_m: float, body: Any) -> TrackBundle:
+    """A bundle whose subject is `height_m` tall: its `body_shape`, if any, refitted to the same proportions at that
+    height (`body.shape_fit.shape_at_height`), and `height_m` set (the fit's mean-body scaling without a shape)."""
+    from diffopt_core.body.shape_fit import shape_at_height
+
+    shape = None if bundle.body_shape is None else shape_at_height(body, bundle.body_shape, height_m)
+    return dataclasses.replace(bundle, body_shape=shape, height_m=float(height_m))
+
+
+def subject_summary(bundle: TrackBundle, body: Any, tracked: TrackResult | None = None) -> dict[str, Any]:
+    """report.json's `subject`: the video's estimate (`video.subject.SubjectEstimate.summary`: height, shape,
+    bone-length residuals), or for a bundle its shape and the height the fit's body gets from it."""
+    if tracked is not None and tracked.subject is not None:
+        return {"source": "video", **tracked.subject.summary()}
+    if bundle.body_shape is not None:
+        import torch
+
+        shape = torch.as_tensor(np.asarray(bundle.body_shape[:body.num_shape], dtype=np.float64))
+        return {"source": "bundle", "height_m": body.height(shape), "height_source": "body_shape",
+                "body_shape": [float(c) for c in bundle.body_shape]}
+    return {"source": "bundle", "body_shape": None, "height_m": bundle.height_m or body.height(None),
+            "height_source": "height_m" if bundle.height_m is not None else "mean"}
 
 
 def _keep_track(out_dir: Path, result: TrackResult) -> list[ArtifactFile]:
@@ -180,9 +216,10 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
         if on_progress is not None:
             on_progress(dataclasses.replace(p, fraction=lo + (hi - lo) * min(max(p.fraction, 0.0), 1.0)))
 
-    bundle, track, tracked = _load_input(Path(input_path), options, report, cancel)
+    bundle, track, tracked = _load_input(Path(input_path), options, report, cancel, body)
     kept = [] if tracked is None else _keep_track(out_dir, tracked)
     track_summary = None if tracked is None else tracked.summary()
+    subject = subject_summary(bundle, body, tracked)
     prior = load_default_prior(SDSConfig())
     run = export_configs(RunConfig(options=options, track=track, sds=None if prior is None else prior.config,
                                    fit=fit_preset(options.preset, **{"foot_lock": options.foot_lock,
@@ -202,7 +239,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
             raise CancelledError("canceled while writing the exports")
         report(PipelineProgress(f"export:{export}", i / len(wanted), i, len(wanted), frames))
         artifacts.extend(_export(export, motion, result.report, track_summary, out_dir, Path(input_path), run,
-                                 body))
+                                 body, subject))
     report(PipelineProgress("export:done", 1.0, len(wanted), len(wanted), frames))
     return artifacts
 
@@ -224,18 +261,19 @@ def export_configs(run: RunConfig) -> RunConfig:
 
 
 def write_report(out_dir: Path, run: RunConfig, fit_report: dict[str, Any],
-                 track_summary: dict[str, Any] | None = None) -> ArtifactFile:
+                 track_summary: dict[str, Any] | None = None, subject: dict[str, Any] | None = None) -> ArtifactFile:
     """report.json, the one report of a job, `diffopt run` and `diffopt fit`: the input kind, the run's whole
     config tree (`RunConfig.to_dict`), the video track's summary (`TrackResult.summary`: camera class, share of
-    frames with a person, keypoint confidence, timings; null for a bundle input) and the fit's own report."""
+    frames with a person, keypoint confidence, timings; null for a bundle input), the subject's body
+    (`subject_summary`: height, shape, bone-length residuals of a video's estimate) and the fit's own report."""
     doc = {"input_kind": "bundle" if run.track is None else "video", "config": run.to_dict(),
-           "track": track_summary, "fit": fit_report}
+           "track": track_summary, "subject": subject, "fit": fit_report}
     text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default)
     return write_artifact(Path(out_dir), "report.json", lambda p: p.write_text(text))
 
 
 def _export(export: str, motion: Any, fit_report: dict, track_summary: dict | None, out_dir: Path,
-            input_path: Path, run: RunConfig, body: Any) -> list[ArtifactFile]:
+            input_path: Path, run: RunConfig, body: Any, subject: dict | None = None) -> list[ArtifactFile]:
     if export == "glb":
         from diffopt_core.io.glb import body_mesh_for, export_glb
         return [write_artifact(out_dir, "motion.glb",
@@ -251,7 +289,7 @@ def _export(export: str, motion: Any, fit_report: dict, track_summary: dict | No
         return [write_artifact(out_dir, "motion.bvh", lambda p: export_bvh(motion, p, run.bvh)),
                 write_artifact(out_dir, "motion.bvh.json", lambda p: p.write_text(meta))]
     if export == "report":
-        return [write_report(out_dir, run, fit_report, track_summary)]
+        return [write_report(out_dir, run, fit_report, track_summary, subject)]
     if export == "previews":
         from diffopt_core.io.previews import plot_trajectory_png, write_overlay_video
         video = input_path if run.track is not None and run.options.trim_start_s is None else None

@@ -37,7 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run_options(args: argparse.Namespace) -> PipelineOptions:
     """The job spec of a `diffopt run` command line."""
     return PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
-                           exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock)
+                           exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock,
+                           height_m=args.height_m)
 
 
 def _run(args: argparse.Namespace) -> int:

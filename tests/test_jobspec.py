@@ -6,12 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pydantic import ValidationError
 
 from app.routes.jobs import UPLOAD_BODY
 from app.schemas import JobOptions
-from conftest import service_settings
+from conftest import bundle_bytes, service_settings
 from diffopt_core import jobspec
 from diffopt_core.cli import build_parser
 from diffopt_core.errors import ConfigError
@@ -67,6 +68,30 @@ def test_every_layer_caps_the_frame_rate_at_the_spec(tmp_path: Path) -> None:
         JobOptions(fps=jobspec.MAX_FPS + 1)
     with pytest.raises(ConfigError, match="outside"):
         PipelineOptions(fps=jobspec.MAX_FPS + 1).validate()
+
+
+def test_every_layer_bounds_the_height_at_the_spec(tmp_path: Path) -> None:
+    from diffopt_core.errors import BundleError
+    from diffopt_core.io.bundle import load_bundle
+    from diffopt_core.pipeline_cli import run_options
+
+    lo, hi = jobspec.HEIGHT_RANGE_M
+    api = JobOptions.model_json_schema()["properties"]["height_m"]["anyOf"][0]
+    form = UPLOAD_BODY["content"]["multipart/form-data"]["schema"]["properties"]["height_m"]
+    assert (api["minimum"], api["maximum"]) == (form["minimum"], form["maximum"]) == (lo, hi) == (0.5, 2.5)
+    stored = JobOptions(height_m=1.64).model_dump()
+    cli = run_options(subcommand("run").parse_args(["v.mp4", "--out", "o", "--height-m", "1.64"]))
+    assert worker_options(stored, tmp_path).height_m == cli.height_m == 1.64
+    for bad in (lo - 0.01, hi + 0.01):
+        with pytest.raises(ValidationError):
+            JobOptions(height_m=bad)
+        with pytest.raises(ConfigError, match="height"):
+            PipelineOptions(height_m=bad).validate()
+        with pytest.raises(ConfigError, match="height"):
+            worker_options({"height_m": bad}, tmp_path).validate()
+    (tmp_path / "tall.npz").write_bytes(bundle_bytes(height_m=np.float64(hi + 0.01)))
+    with pytest.raises(BundleError, match="height_m"):
+        load_bundle(tmp_path / "tall.npz")
 
 
 def test_defaults_agree_from_the_api_through_the_worker_and_the_cli(tmp_path: Path) -> None:

@@ -69,9 +69,11 @@ def test_create_bundle_job_and_read_it_back(api: Api) -> None:
     assert job["options"]["preset"] == "fast" and job["options"]["fps"] == 25.0
     assert job["options"]["exports"] == ["npz", "glb", "bvh"] and job["options"]["foot_lock"] == "auto"
     assert job["input"]["kind"] == "bundle" and job["input"]["size"] == len(bundle_bytes())
-    second = api.post(bundle_bytes(frames=20), options='{"preset": "best", "trim_end_s": 0.5, "foot_lock": "off"}').json()
+    second = api.post(bundle_bytes(frames=20), options='{"preset": "best", "trim_end_s": 0.5, "foot_lock": "off", '
+                                                       '"height_m": 1.64}').json()
     assert second["queue_position"] == 1 and second["options"]["trim_end_s"] == 0.5
-    assert second["options"]["foot_lock"] == "off"
+    assert second["options"]["foot_lock"] == "off" and second["options"]["height_m"] == 1.64
+    assert job["options"]["height_m"] is None
     got = api.client.get(f"/v1/jobs/{job['id']}", headers=api.h()).json()
     assert got["id"] == job["id"] and got["status"] == "queued"
     files, count = api.leftovers()
@@ -140,6 +142,8 @@ def test_bad_inputs_get_the_right_status_and_leave_nothing(api: Api, shared_data
         assert_problem(api.post(bundle_bytes(), preset="turbo"), 422, "preset")
         assert_problem(api.post(bundle_bytes(), trim_start_s="3", trim_end_s="1"), 422, "trim_end_s")
         assert_problem(api.post(bundle_bytes(), foot_lock="always"), 422, "foot_lock")
+        for height in ("0.3", "2.6", "tall"):  # the subject's height: metres within jobspec.HEIGHT_RANGE_M
+            assert_problem(api.post(bundle_bytes(), height_m=height), 422, "height_m")
     elif case == "unknown_body_model":  # only bodies the operator installed (settings.body_models) are accepted
         assert_problem(api.post(bundle_bytes(), body_model="smpl-neutral"), 422, "'smpl-neutral' is not installed",
                        "anny-canonical-22")

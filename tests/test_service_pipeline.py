@@ -82,8 +82,12 @@ def test_run_and_fit_write_one_report_with_the_whole_config(tmp_path: Path) -> N
     assert main(["fit", str(tmp_path / "in.npz"), "--out", str(tmp_path / "fit"), "--preset", "fast",
                  "--iters", "2", "1", "1", "--quiet"]) == 0
     run, fit = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("run", "fit"))
-    assert set(run) == set(fit) == {"input_kind", "config", "track", "fit"} and run["input_kind"] == fit["input_kind"]
+    assert set(run) == set(fit) == {"input_kind", "config", "track", "subject", "fit"}
+    assert run["input_kind"] == fit["input_kind"]
     assert run["track"] is None and fit["track"] is None
+    # a bundle without a shape: the mean body, at its own height (1.82 m) since the bundle states none
+    assert run["subject"] == fit["subject"] == {"source": "bundle", "body_shape": None, "height_source": "mean",
+                                                "height_m": pytest.approx(1.8233, abs=1e-3)}
     assert set(run["config"]) == set(fit["config"]) == {"options", "track", "fit", "sds", "glb", "fbx", "bvh"}
     assert run["config"]["track"] is None and run["input_kind"] == "bundle"  # a bundle: nothing was tracked
     assert run["config"]["fit"] == fit["config"]["fit"] and run["config"]["fit"]["iters"] == iters

@@ -75,6 +75,21 @@ def test_following_clip_moves_at_a_metric_pace() -> None:
     assert C0[-1, 2] - C0[0, 2] > 0.8 * np.linalg.norm(C0[-1] - C0[0])
 
 
+@pytest.mark.slow
+def test_the_bundle_carries_the_subjects_shape_with_a_plausible_height() -> None:
+    """The shape comes from MediaPipe's metric landmarks (`video.subject`), not the mean body (1.82 m tall)."""
+    from diffopt_core.body.model import load_body
+
+    r = _track("juggle_static.mp4", 1.0)
+    shape = r.bundle.body_shape
+    assert shape is not None and shape.shape == (load_body().num_shape,) and np.abs(shape).max() > 0.05
+    subject = r.summary()["subject"]
+    assert 1.4 < subject["height_m"] < 2.0 and subject["height_source"] == "landmarks"
+    assert abs(load_body().height(shape) - subject["height_m"]) < 1e-9 and r.bundle.height_m is None
+    legs = [subject["bones"][f"{side}_{part}"] for side in ("left", "right") for part in ("thigh", "shin")]
+    assert all(b["frames"] >= 12 and abs(b["residual_mm"]) < 100 for b in legs)  # the juggler's legs are in view
+
+
 def test_frames_without_person_have_zero_confidence(tmp_path: Path) -> None:
     # 8 black frames, then 12 frames of the juggler.
     cap = cv2.VideoCapture(str(VIDEOS / "juggle_static.mp4"))
@@ -158,7 +173,7 @@ def test_a_video_run_records_its_tracking_config(tmp_path: Path) -> None:
     from diffopt_core.jobspec import PipelineOptions
     from diffopt_core.pipeline import run_pipeline
 
-    options = PipelineOptions(preset="fast", fps=12.0, trim_end_s=1.0, exports=("report",),
+    options = PipelineOptions(preset="fast", fps=12.0, trim_end_s=1.0, exports=("report",), height_m=1.75,
                               fit_overrides={"iters": {"warmup": 2, "guidance": 1, "finetune": 1}})
     artifacts = run_pipeline(VIDEOS / "juggle_static.mp4", tmp_path, options)
     assert [a.name for a in artifacts] == ["motion.npz", "bundle.npz", "contact_sheet.png", "report.json"]
@@ -173,3 +188,8 @@ def test_a_video_run_records_its_tracking_config(tmp_path: Path) -> None:
     assert report["input_kind"] == "video" and report["config"]["options"]["fps"] == 12.0
     assert track["decode"]["fps"] == 12.0 and track["decode"]["end_s"] == 1.0  # the job's trim and rate
     assert track["fov_deg"] == TrackConfig().fov_deg and report["fit"]["frames"] == 12
+    subject = report["subject"]  # the stated height, the shape's proportions from the video, the residuals
+    assert subject["source"] == "video" and subject["height_source"] == "stated" and track["height_m"] == 1.75
+    assert abs(subject["height_m"] - 1.75) < 0.005 and len(subject["bones"]) == 11
+    bundle = load_bundle(tmp_path / "bundle.npz")
+    assert bundle.height_m == 1.75 and np.allclose(bundle.body_shape, subject["body_shape"])

@@ -21,7 +21,7 @@ from app.settings import ApiSettings
 from app.uploads import ReceivedUpload, receive_upload
 from app.validation import validate_bundle, validate_video
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
-from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, MAX_FPS, PRESETS, kind_of_head
+from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, MAX_FPS, PRESETS, kind_of_head
 from service.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
 from service.queue import send_job
 from service.storage import UploadStore
@@ -57,6 +57,8 @@ UPLOAD_BODY = {
                             "example": "npz,glb,bvh"},
                 "foot_lock": {"type": "string", "enum": list(FOOT_LOCK_MODES), "default": SPEC.foot_lock,
                               "description": "foot contacts from the body odometer in the fit"},
+                "height_m": {"type": "number", "minimum": HEIGHT_RANGE_M[0], "maximum": HEIGHT_RANGE_M[1],
+                             "description": "the subject's height in metres, if known (default: estimated)"},
                 "callback_url": {"type": "string", "format": "uri", "maxLength": 2048,
                                  "description": "http(s) URL on a host of the server's webhook_allowed_hosts: "
                                                 "POSTed a signed JSON body when the job ends (docs/service.md)"},

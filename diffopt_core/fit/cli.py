@@ -47,7 +47,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from diffopt_core.fit import config_from_dict, fit
     from diffopt_core.io.bundle import load_bundle
     from diffopt_core.io.motion import save_motion
-    from diffopt_core.pipeline import RunConfig, write_report
+    from diffopt_core.pipeline import RunConfig, subject_summary, write_report
     from diffopt_core.prior import SDSConfig, load_default_prior
     from diffopt_core.runtime import set_threads
 
@@ -73,7 +73,7 @@ def run_fit(args: argparse.Namespace) -> int:
     result = fit(bundle, cfg, prior, on_progress=on_progress, body=body)
     bar.close()
     save_motion(result.motion, args.out / "motion.npz")
-    write_report(args.out, run, result.report)
+    write_report(args.out, run, result.report, subject=subject_summary(bundle, body))
     r = result.report
     print(f"fitted {r['frames']} frames at {r['fps']:g} fps in {r['seconds_total']:.1f} s; "
           f"prior {'ON (' + str(r['prior']['name']) + ')' if r['prior']['used'] else 'OFF'}; "

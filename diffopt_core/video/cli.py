@@ -12,13 +12,19 @@ import json
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
+from diffopt_core.jobspec import HEIGHT_RANGE_M, check_height
 
 
 def add_video_options(p: argparse.ArgumentParser) -> None:
-    """--start, --end and --fps: the part of a video to use and its output frame rate; --verbose (`track`, `run`)."""
+    """--start, --end and --fps: the part of a video to use and its output frame rate; --height-m: the subject's
+    height; --verbose (`track`, `run`)."""
     p.add_argument("--start", type=float, default=None, metavar="S", help="first second to use")
     p.add_argument("--end", type=float, default=None, metavar="S", help="last second to use (exclusive)")
     p.add_argument("--fps", type=float, default=None, help="output frame rate (default: the file's)")
+    lo, hi = HEIGHT_RANGE_M
+    p.add_argument("--height-m", type=float, default=None, metavar="M",
+                   help=f"the subject's height in metres ({lo:g}-{hi:g}), if known; the body's proportions still "
+                        "come from the video (default: the whole body from the video's landmarks)")
     p.add_argument("--verbose", action="store_true",
                    help="show the keypoint model's own log output (TFLite, absl, protobuf), silenced by default")
 
@@ -54,7 +60,8 @@ def _track(args: argparse.Namespace) -> int:
     changes = {k: v for k, v in (("start_s", args.start), ("end_s", args.end), ("fps", args.fps),
                                  ("max_side", args.max_side)) if v is not None}
     decode = dataclasses.replace(decode, **changes)
-    config = TrackConfig(decode=decode, gravity=GravityConfig(source=args.up),
+    check_height(args.height_m)
+    config = TrackConfig(decode=decode, gravity=GravityConfig(source=args.up), height_m=args.height_m,
                          intrinsics=tuple(args.intrinsics) if args.intrinsics else None,
                          **({"fov_deg": args.fov} if args.fov is not None else {}))
     if args.out.suffix != ".npz":
