@@ -1,4 +1,4 @@
-"""Front-end corruptions: a 2D detector's keypoints and a per-frame regressor's articulation.
+"""Front-end corruptions: a 2D detector's keypoints, a per-frame regressor's articulation, 3D landmarks.
 
 Keypoints: (T, 17, 3) COCO-17 x, y in pixels (origin top-left, y down) and confidence; undetected points have
 confidence 0 and NaN coordinates. Rotations: (T, 22, 3, 3) canonical local rotations, [:, 0] the camera-frame
@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from diffopt_core.body.canonical import COCO17_NAMES
+from diffopt_core.body.canonical import COCO17_NAMES, JOINT_INDEX
 from diffopt_core.eval.noise import event_spans, lowpass_noise
-from diffopt_core.eval.scenario_config import KeypointNoiseConfig, PoseNoiseConfig
+from diffopt_core.eval.scenario_config import KeypointNoiseConfig, LandmarkNoiseConfig, PoseNoiseConfig
 
 _COCO = {n: i for i, n in enumerate(COCO17_NAMES)}
 COCO_MIRROR = tuple(
@@ -90,3 +90,35 @@ def corrupt_pose(local_rotmats: np.ndarray, R_cam_from_world: np.ndarray, fps: f
 def corrupt_shape(shape: np.ndarray, cfg: PoseNoiseConfig, rng: np.random.Generator) -> np.ndarray:
     """The regressor's body shape: the true coefficients plus Gaussian noise."""
     return shape + cfg.shape_sigma * rng.standard_normal(shape.shape)
+
+
+LANDMARK_GROUPS: tuple[tuple[str, ...], ...] = (
+    ("left_shoulder", "left_elbow", "left_wrist"), ("right_shoulder", "right_elbow", "right_wrist"),
+    ("left_elbow", "left_wrist"), ("right_elbow", "right_wrist"), ("left_knee", "left_ankle"),
+    ("right_knee", "right_ankle"), ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle"))
+"""Canonical joints hidden together by one occlusion (as `OCCLUSION_GROUPS` for the 2D keypoints)."""
+
+
+def corrupt_landmarks(joints: np.ndarray, true_height_m: float, fps: float, cfg: LandmarkNoiseConfig,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Regressor-like metric 3D landmarks from true joints: (T, 22, 3) metres -> noisy (T, 22, 3), visibility (T, 22).
+
+    One overall scale per clip (log-normal, pulled towards the typical height), per-joint bias + slow + white
+    noise, gross outliers with middling visibility, occluded parts with low visibility."""
+    T, J = joints.shape[:2]
+    scale = np.exp(cfg.scale_sigma * rng.standard_normal()) * (cfg.typical_height_m / true_height_m) ** cfg.scale_shrink
+    centre = joints[:, :1]
+    out = centre + scale * (joints - centre)
+    out = out + cfg.bias_m * rng.standard_normal((1, J, 3)) + cfg.sigma_m * rng.standard_normal((T, J, 3))
+    out = out + cfg.slow_m * lowpass_noise(rng, (T, J, 3), cfg.slow_time_s * fps)
+    vis = np.clip(rng.normal(0.92, 0.06, (T, J)), 0.35, 1.0)
+    outlier = rng.random((T, J)) < cfg.outlier_rate
+    direction = rng.standard_normal((T, J, 3))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    radius = np.abs(rng.standard_normal((T, J))) * cfg.outlier_m
+    out[outlier] += direction[outlier] * radius[outlier][:, None]
+    vis[outlier] = rng.uniform(0.3, 0.95, outlier.sum())
+    for s, e in event_spans(rng, T, cfg.occlusion_rate, cfg.occlusion_mean_s * fps):
+        group = LANDMARK_GROUPS[rng.integers(len(LANDMARK_GROUPS))]
+        vis[s:e, [JOINT_INDEX[n] for n in group]] = rng.uniform(0.0, 0.5)
+    return out, vis

@@ -25,7 +25,7 @@ from diffopt_core.eval.scenario_config import ScenarioConfig
 from diffopt_core.geometry.arrays import project_points
 from diffopt_core.io.bundle import TrackBundle, validate_bundle_arrays
 
-_STREAMS = {"camera": 1, "keypoints": 2, "pose": 3, "shape": 4, "slam": 5}
+_STREAMS = {"camera": 1, "keypoints": 2, "pose": 3, "shape": 4, "slam": 5, "landmarks": 6}
 
 
 @dataclass

@@ -112,6 +112,35 @@ class SlamConfig:
 
 
 @dataclass(frozen=True)
+class LandmarkNoiseConfig:
+    """What a 3D landmark regressor (MediaPipe's metric world landmarks) does to joint positions; used to measure
+    the subject-shape estimate (`benchmarks/shape_estimate.py`), not part of a scenario's bundle."""
+
+    sigma_m: float = 0.02
+    """Per-frame white noise on each joint position, per axis."""
+    bias_m: float = 0.015
+    """Per-clip constant offset of each joint (the landmark's definition against the body's joint), per axis."""
+    slow_m: float = 0.015
+    """Slow noise on each joint, per axis (correlation `slow_time_s`)."""
+    slow_time_s: float = 0.5
+    """Correlation time of the slow noise (Gaussian smoothing sigma)."""
+    outlier_rate: float = 0.03
+    """Share of joint-frames with a gross error."""
+    outlier_m: float = 0.15
+    """Scale of a gross error (|N(0, 1)| x this, random direction)."""
+    occlusion_rate: float = 0.01
+    """Per-frame probability that an occlusion of a body part starts (its joints' visibility drops below 0.5)."""
+    occlusion_mean_s: float = 0.5
+    """Mean length of an occlusion."""
+    scale_sigma: float = 0.05
+    """Log-normal spread of the landmarks' overall scale (the regressor's metres are an estimate)."""
+    scale_shrink: float = 0.5
+    """How far the regressor pulls body size towards `typical_height_m`: scale x (typical / true height)^shrink."""
+    typical_height_m: float = 1.70
+    """The body size the regressor's metric scale assumes."""
+
+
+@dataclass(frozen=True)
 class ScenarioConfig:
     """One benchmark scenario: a virtual capture of a mocap clip and its front-end corruptions."""
 
