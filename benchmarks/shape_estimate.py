@@ -13,7 +13,11 @@ true height (`--height-m`), with the landmarks' metres (the default) and at a ty
 clip (cached under `--cache`), the estimate from all frames and from each half; stability is the mean per-bone
 length difference between the halves' bodies and their height difference.
 
-    python benchmarks/shape_estimate.py --seeds 0 1 2 [--videos] [--json PATH]
+(c) Downstream, `--fits`: the first `--fit-seconds` of a few videos tracked once (bundle cached under `--cache`),
+then fitted twice with the `fast` preset, with the estimated `body_shape` and without it (the zero shape, as
+before): the fit's mean reprojection error and the physics of `real_videos.py`.
+
+    python benchmarks/shape_estimate.py --seeds 0 1 2 [--videos [NAME ...]] [--fits NAME ...] [--json PATH]
 """
 
 from __future__ import annotations
@@ -137,6 +141,50 @@ def video_rows(videos: list[str], seconds: float, cache: Path, config: SubjectCo
     return rows
 
 
+def fit_rows(videos: list[str], seconds: float, cache: Path) -> list[dict]:
+    import dataclasses
+
+    from real_videos import physics
+
+    from diffopt_core.fit import fit, fit_preset
+    from diffopt_core.io.bundle import load_bundle, save_bundle
+    from diffopt_core.prior import load_default_prior
+    from diffopt_core.video.track import track_video
+
+    prior = load_default_prior()
+    rows = []
+    for name in videos:
+        path = cache / f"{Path(name).stem}_{seconds:g}s_bundle.npz"
+        if not path.is_file():
+            cache.mkdir(parents=True, exist_ok=True)
+            save_bundle(track_video(mocap_root().parent / "videos" / name, trim_end_s=seconds), path)
+        bundle = load_bundle(path)
+        row = {"video": name, "frames": bundle.num_frames}
+        for label, b in (("estimate", bundle), ("zero", dataclasses.replace(bundle, body_shape=None))):
+            result = fit(b, fit_preset("fast"), prior)
+            phys = physics(result.motion)
+            row[label] = {"reprojection_px": result.report["reprojection_px"], "skate_ms": phys["skate_ms"],
+                          "ankle_low_m": phys["ankle_low_m"], "path_m": phys["path_m"],
+                          "head_joint_height_m": float(result.motion.rest_joints[:, 1].max())}
+        rows.append(row)
+        print(f"  {name}: reprojection {row['estimate']['reprojection_px']:.2f} px with the estimate, "
+              f"{row['zero']['reprojection_px']:.2f} px with the zero shape", file=sys.stderr, flush=True)
+    return rows
+
+
+def print_fit_table(rows: list[dict]) -> None:
+    print()
+    print("| video | frames | reprojection px, estimate / zero | skate m/s, estimate / zero | lowest ankle m, estimate "
+          "/ zero | pelvis path m, estimate / zero | head joint height m, estimate / zero |")
+    print("|---|---:|---|---|---|---|---|")
+    for r in rows:
+        e, z = r["estimate"], r["zero"]
+        print(f"| {r['video']} | {r['frames']} | {e['reprojection_px']:.2f} / {z['reprojection_px']:.2f} | "
+              f"{e['skate_ms']:.2f} / {z['skate_ms']:.2f} | {e['ankle_low_m']:.3f} / {z['ankle_low_m']:.3f} | "
+              f"{e['path_m']:.2f} / {z['path_m']:.2f} | {e['head_joint_height_m']:.3f} / "
+              f"{z['head_joint_height_m']:.3f} |")
+
+
 def print_tables(synth: list[dict], videos: list[dict]) -> None:
     if synth:
         labels = ["zero at stated height", *(m[0] for m in MODES)]
@@ -176,15 +224,20 @@ def main(argv: list[str] | None = None) -> int:
                     help="run part (b) on these videos (no names: all seven)")
     ap.add_argument("--seconds", type=float, default=6.0, help="length of each video used in part (b)")
     ap.add_argument("--cache", type=Path, default=Path("runs/shape_landmarks"), help="landmark cache folder")
+    ap.add_argument("--fits", nargs="+", default=None, metavar="NAME", help="part (c) on these videos")
+    ap.add_argument("--fit-seconds", type=float, default=4.0, help="length of each video fitted in part (c)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = ap.parse_args(argv)
     config = SubjectConfig(**({} if args.length_sigma_m is None else {"length_sigma_m": args.length_sigma_m}))
     clips = VALIDATION_CLIPS if args.validation else TRIMMED_CLIPS
     synth = [] if args.no_synthetic else synthetic_rows(clips, args.seeds, LandmarkNoiseConfig(), config)
     videos = [] if args.videos is None else video_rows(args.videos or list(VIDEOS), args.seconds, args.cache, config)
+    fits = [] if args.fits is None else fit_rows(args.fits, args.fit_seconds, args.cache)
     print_tables(synth, videos)
+    if fits:
+        print_fit_table(fits)
     if args.json:
-        args.json.write_text(json.dumps({"synthetic": synth, "videos": videos, "seeds": args.seeds,
+        args.json.write_text(json.dumps({"synthetic": synth, "videos": videos, "fits": fits, "seeds": args.seeds,
                                          "noise": LandmarkNoiseConfig().__dict__, "config": config.__dict__},
                                         indent=2))
     return 0
