@@ -22,7 +22,7 @@ from app.settings import ApiSettings
 from app.uploads import ReceivedUpload, receive_upload
 from app.validation import validate_bundle, validate_video
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
-from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, MAX_FPS, PRESETS, RIGS, kind_of_head
+from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, MAX_FPS, PRESETS, RIGS, kind_of_head
 from service.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
 from service.db.session import get_engine
 from service.queue import send_job
@@ -62,6 +62,8 @@ UPLOAD_BODY = {
                 "rig": {"type": "string", "enum": list(RIGS), "default": SPEC.rig,
                         "description": "skeleton of the GLB, BVH and FBX: bone names, hierarchy, rest pose "
                                        "(docs/exports.md)"},
+                "height_m": {"type": "number", "minimum": HEIGHT_RANGE_M[0], "maximum": HEIGHT_RANGE_M[1],
+                             "description": "the subject's height in metres, if known (default: estimated)"},
                 "callback_url": {"type": "string", "format": "uri", "maxLength": 2048,
                                  "description": "http(s) URL on a host of the server's webhook_allowed_hosts: "
                                                 "POSTed a signed JSON body when the job ends (docs/service.md)"},
