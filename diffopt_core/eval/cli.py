@@ -1,4 +1,5 @@
-"""`diffopt bench` (the accuracy benchmark) and `diffopt scenario` (measure a preset's generated inputs).
+"""`diffopt bench` (the accuracy benchmark), `diffopt scenario` (measure a preset's generated inputs) and
+`diffopt render-bench` (the same clips rendered by Blender and run through the video front-end).
 
 Clips are mocap files (BVH plain or .gz, ASF/AMC). By default `bench` refuses clips the shipped prior was trained
 on: it benchmarks only the prior's held-out clips (`--allow-seen-clips` overrides, and says so in the JSON).
@@ -148,6 +149,44 @@ def _scenario(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render_bench(args: argparse.Namespace) -> int:
+    from diffopt_core.eval import render_bench as RB
+    from diffopt_core.eval.render import RenderConfig
+    from diffopt_core.io.fbx import BLENDER_INSTALL
+
+    if args.table:
+        records, meta = RB.load_records(Path(args.table))
+        print(RB.markdown(records, meta))
+        return 0
+    if not args.clips:
+        print("error: --clips is required (or --table JSON)", file=sys.stderr)
+        return 2
+    import shutil
+
+    if shutil.which(args.blender) is None:
+        print(f"error: the rendered benchmark needs Blender: '{args.blender}' is not on PATH "
+              f"({BLENDER_INSTALL})", file=sys.stderr)
+        return 2
+    from diffopt_core.prior import load_default_prior
+
+    set_threads(args.threads)
+    cfg = RB.RenderBenchConfig(presets=tuple(args.presets), seeds=tuple(args.seeds), methods=tuple(args.methods),
+                               frames=args.frames, fit_preset=args.fit_preset, with_vertices=args.vertices)
+    rcfg = RenderConfig(image_size=tuple(args.size))
+    clips = [load_mocap_clip(p) for p in args.clips]
+    prior = load_default_prior() if any(m not in ("init", "init-body") for m in cfg.methods) else None
+    if prior is not None:
+        for w in check_clips([c.name for c in clips], held_out_names(prior), args.allow_seen_clips):
+            print(f"warning: {w}", file=sys.stderr)
+    meta = {"command": "diffopt " + " ".join(sys.argv[1:]), "software_version": __version__,
+            "machine": f"{machine()}, {args.threads} torch thread(s)", "git_commit": git_commit(),
+            "prior": getattr(prior, "name", None)}
+    records = RB.run_render_bench(args.clips, cfg, rcfg, Path(args.cache), Path(args.json) if args.json else None,
+                                  prior, meta, log=lambda s: print(s, file=sys.stderr, flush=True))
+    print(RB.markdown(records, RB.load_records(Path(args.json))[1] if args.json else {}))
+    return 0
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clips", nargs="+", required=True, metavar="PATH", help="mocap files (BVH[.gz], AMC[.gz])")
     p.add_argument("--preset", default="emdb-like", choices=sorted(PRESETS), help="scenario preset")
@@ -175,3 +214,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s = subparsers.add_parser("scenario", help="measure the inputs a scenario preset generates")
     _common(s)
     s.set_defaults(func=_scenario)
+    from diffopt_core.eval.render import CAMERA_PRESETS  # noqa: PLC0415  (numpy/scipy only)
+
+    r = subparsers.add_parser("render-bench", help="render held-out mocap in Blender and benchmark the video "
+                                                   "front-end + fit on it", description=__doc__.splitlines()[0])
+    r.add_argument("--clips", nargs="+", default=None, metavar="PATH", help="mocap files (BVH[.gz], AMC[.gz])")
+    r.add_argument("--presets", nargs="+", default=["static", "follow", "pan"], choices=list(CAMERA_PRESETS))
+    r.add_argument("--seeds", nargs="+", type=int, default=[0])
+    r.add_argument("--methods", nargs="+", default=["init", "init-body", "diffopt", "no-mdm"],
+                   choices=list(METHODS))
+    r.add_argument("--frames", type=int, default=60, help="frames per clip (its most dynamic window)")
+    r.add_argument("--size", nargs=2, type=int, default=[640, 360], metavar=("W", "H"))
+    r.add_argument("--fit-preset", default="fast")
+    r.add_argument("--threads", type=int, default=1)
+    r.add_argument("--vertices", action="store_true", help="also MPVPE / G-MPVPE")
+    r.add_argument("--cache", default="runs/render_bench", help="render cache folder (per clip, preset, seed)")
+    r.add_argument("--json", default=None, metavar="PATH", help="results; finished runs in it are skipped")
+    r.add_argument("--table", default=None, metavar="JSON", help="print the Markdown tables of a results file")
+    r.add_argument("--blender", default="blender", help="Blender executable")
+    r.add_argument("--allow-seen-clips", action="store_true")
+    r.set_defaults(func=_render_bench)
