@@ -8,8 +8,6 @@ held-out clip at 640x360 (about 20-40 s on the 2-core machine, Blender's start i
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -105,6 +103,7 @@ def test_presets_keep_the_pelvis_in_the_image() -> None:
         assert m.joints_world.shape == truth.joints_world.shape
 
 
+@pytest.mark.slow
 @needs_blender
 @needs_clip
 def test_twenty_rendered_frames_through_the_front_end(tmp_path: Path) -> None:
@@ -126,6 +125,7 @@ def test_twenty_rendered_frames_through_the_front_end(tmp_path: Path) -> None:
     assert pelvis_track_error_px(bundle, r.truth.joints_world, r.camera) < 25.0
 
 
+@pytest.mark.slow
 @needs_blender
 @needs_clip
 def test_same_seed_same_video(tmp_path: Path) -> None:
@@ -135,10 +135,12 @@ def test_same_seed_same_video(tmp_path: Path) -> None:
     assert a.sha256 == b.sha256
 
 
-def test_render_bench_without_blender_exits_2_naming_it(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "diffopt_core.cli", "render-bench", "--clips", str(CLIP),
-                           "--blender", "no-such-blender-here", "--json", str(tmp_path / "x.json")],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    assert "no-such-blender-here" in proc.stderr and "apt-get install" in proc.stderr
+def test_render_bench_without_blender_exits_2_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from diffopt_core.cli import main
+
+    code = main(["render-bench", "--clips", str(CLIP), "--blender", "no-such-blender-here",
+                 "--json", str(tmp_path / "x.json")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "no-such-blender-here" in err and "apt-get install" in err
     assert not (tmp_path / "x.json").exists()

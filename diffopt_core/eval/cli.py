@@ -155,8 +155,10 @@ def _render_bench(args: argparse.Namespace) -> int:
     from diffopt_core.io.fbx import BLENDER_INSTALL
 
     if args.table:
-        records, meta = RB.load_records(Path(args.table))
-        print(RB.markdown(records, meta))
+        loaded = [RB.load_records(Path(p)) for p in args.table]
+        records = [r for recs, _ in loaded for r in recs]
+        wall = sum(float(m.get("wall_s") or 0.0) for _, m in loaded)
+        print(RB.markdown(records, {"wall_s": wall}))
         return 0
     if not args.clips:
         print("error: --clips is required (or --table JSON)", file=sys.stderr)
@@ -230,7 +232,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--vertices", action="store_true", help="also MPVPE / G-MPVPE")
     r.add_argument("--cache", default="runs/render_bench", help="render cache folder (per clip, preset, seed)")
     r.add_argument("--json", default=None, metavar="PATH", help="results; finished runs in it are skipped")
-    r.add_argument("--table", default=None, metavar="JSON", help="print the Markdown tables of a results file")
+    r.add_argument("--table", nargs="+", default=None, metavar="JSON",
+                   help="print the Markdown tables of results files (merged; wall time summed)")
     r.add_argument("--blender", default="blender", help="Blender executable")
     r.add_argument("--allow-seen-clips", action="store_true")
     r.set_defaults(func=_render_bench)
