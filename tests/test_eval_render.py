@@ -144,3 +144,30 @@ def test_render_bench_without_blender_exits_2_naming_it(tmp_path: Path, capsys: 
     assert code == 2, err
     assert "no-such-blender-here" in err and "apt-get install" in err
     assert not (tmp_path / "x.json").exists()
+
+
+def _record(method: str, preset: str, g: float, path: float) -> dict:
+    cam = {"rot_deg": 0.1, "dir_deg": 2.0, "scale": 1.0, "path_ratio": 0.9, "path_m": 1.0, "true_path_m": 1.1,
+           "ate_m": 0.01}
+    fams = {"local": {"mpjpe": 90.0, "pa_mpjpe": 50.0}, "glamr": {"g_mpjpe": g},
+            "emdb2": {k: 1.0 for k in ("w_mpjpe100", "wa_mpjpe100", "rte_pct", "jitter_10ms3", "foot_sliding")},
+            "plausibility": {"foot_skating": 1.0, "reprojection_px": 3.0}}
+    return {"clip": "bandai/x/dataset-2_walk_a.bvh.gz", "preset": preset, "seed": 0, "method": method,
+            "video_sha256": "ab" * 32, "render_fps": 1.2, "render_wall_s": 50.0, "track_s": 10.0, "detected": 1.0,
+            "pelvis_px": 2.0, "true_pelvis_path_m": 2.0, "camera": cam, "seconds": 5.0, "error": None,
+            "metrics": None if method == "front-end camera" else fams, "pelvis_path_m": path}
+
+
+def test_tables_list_every_clip_preset_and_the_follow_checks() -> None:
+    from diffopt_core.eval import render_bench as RB
+
+    recs = [_record(m, p, g, path) for p in ("follow", "static") for m, g, path in
+            (("front-end camera", 0.0, 0.0), ("init", 200.0, 2.2), ("diffopt", 100.0, 1.9))]
+    md = RB.markdown(recs, {"wall_s": 100.0})
+    assert "| walk_a | follow (0) | abababababab | 1.20 | 75 | 100 |" in md
+    assert "90.0 / 100.0" in md and "Means over clips, preset `static`" in md
+    checks = RB.follow_checks(recs)
+    assert "| walk_a | 1.10 | 0.90 | 0.90 | 2.00 | 1.10 | 0.95 | 0.50 |" in checks
+    synth = {"bandai/x/dataset-2_walk_a.bvh.gz": {"diffopt": {"local": {"mpjpe": 50.0}, "glamr": {"g_mpjpe": 70.0}}}}
+    cmp = RB.compare_table(recs, synth)
+    assert "| walk_a | diffopt | 50.0 / 70.0 | 90.0 / 100.0 | 90.0 / 100.0 |" in cmp

@@ -159,6 +159,12 @@ def _render_bench(args: argparse.Namespace) -> int:
         records = [r for recs, _ in loaded for r in recs]
         wall = sum(float(m.get("wall_s") or 0.0) for _, m in loaded)
         print(RB.markdown(records, {"wall_s": wall}))
+        if "follow" in {r["preset"] for r in records}:
+            print("\nThe follow preset's paths:\n\n" + RB.follow_checks(records))
+        if args.compare:
+            synthetic = json.loads(Path(args.compare).read_text())
+            print("\nSynthetic inputs beside rendered video, MPJPE / G-MPJPE (mm):\n\n"
+                  + RB.compare_table(records, synthetic))
         return 0
     if not args.clips:
         print("error: --clips is required (or --table JSON)", file=sys.stderr)
@@ -234,6 +240,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--json", default=None, metavar="PATH", help="results; finished runs in it are skipped")
     r.add_argument("--table", nargs="+", default=None, metavar="JSON",
                    help="print the Markdown tables of results files (merged; wall time summed)")
+    r.add_argument("--compare", default=None, metavar="BENCH_JSON",
+                   help="with --table: a `diffopt bench` JSON of the same segments, shown beside the rendered one")
     r.add_argument("--blender", default="blender", help="Blender executable")
     r.add_argument("--allow-seen-clips", action="store_true")
     r.set_defaults(func=_render_bench)

@@ -344,3 +344,45 @@ def markdown(records: list[dict], meta: dict) -> str:
         parts.append(f"Rendering: {np.mean(fps):.2f} frames/s mean ({min(fps):.2f}-{max(fps):.2f}) over "
                      f"{len(fps)} videos; wall time {meta.get('wall_s', float('nan')):.0f} s.")
     return "\n".join(parts)
+
+
+def follow_checks(records: list[dict], preset: str = "follow") -> str:
+    """Per clip of `preset`: the recovered path lengths against the truth, and G-MPJPE of diffopt against init."""
+    from diffopt_core.eval.tables import short_label
+
+    head = ["clip", "camera path, true m", "front-end camera path ratio", "diffopt camera path ratio",
+            "pelvis path, true m", "init pelvis path ratio", "diffopt pelvis path ratio", "G-MPJPE diffopt / init"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for clip in sorted({r["clip"] for r in records if r["preset"] == preset and r["method"] == FRONT_END}):
+        rs = {r["method"]: r for r in records if r["clip"] == clip and r["preset"] == preset}
+        fe, d, i = rs[FRONT_END], rs.get("diffopt") or {}, rs.get("init") or {}
+        true_p = fe["true_pelvis_path_m"]
+        g = (d["metrics"]["glamr"]["g_mpjpe"] / i["metrics"]["glamr"]["g_mpjpe"]
+             if d.get("metrics") and i.get("metrics") else float("nan"))
+        lines.append("| " + " | ".join([
+            short_label(clip), _f(fe["camera"]["true_path_m"], 2), _f(fe["camera"]["path_ratio"], 2),
+            _f((d.get("camera") or {}).get("path_ratio"), 2), _f(true_p, 2),
+            _f((i.get("pelvis_path_m") or np.nan) / true_p, 2), _f((d.get("pelvis_path_m") or np.nan) / true_p, 2),
+            _f(g, 2)]) + " |")
+    return "\n".join(lines)
+
+
+def compare_table(records: list[dict], synthetic: dict, methods: tuple[str, ...] = ("init", "diffopt")) -> str:
+    """Per clip: MPJPE / G-MPJPE of `methods` on the synthetic-input bench (a `diffopt bench` JSON of the same
+    segments) beside the rendered bench, one column per camera preset."""
+    from diffopt_core.eval.tables import short_label
+
+    presets = sorted({r["preset"] for r in records if r["method"] == FRONT_END})
+    head = ["clip", "method", "synthetic (emdb-like)", *(f"rendered {p}" for p in presets)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for clip in sorted({r["clip"] for r in records if r["method"] == FRONT_END}):
+        for m in methods:
+            s = (synthetic.get(clip) or {}).get(m) or {}
+            cells = [short_label(clip), m,
+                     f"{_f(s.get('local', {}).get('mpjpe'))} / {_f(s.get('glamr', {}).get('g_mpjpe'))}" if s else "n/a"]
+            for p in presets:
+                r = next((r for r in records if (r["clip"], r["preset"], r["method"]) == (clip, p, m)), None)
+                met = (r or {}).get("metrics")
+                cells.append(f"{_f(met['local']['mpjpe'])} / {_f(met['glamr']['g_mpjpe'])}" if met else "n/a")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
