@@ -118,6 +118,26 @@ def pelvis_track_error_px(bundle: TrackBundle, truth_joints: np.ndarray, camera:
     return float(np.median(np.linalg.norm(hips[ok] - uv[ok, 0], axis=-1)))
 
 
+def front_end_errors(bundle: TrackBundle, truth_joints: np.ndarray, truth_rotmats: np.ndarray,
+                     camera: TrueCamera) -> dict[str, float]:
+    """What the front-end's person start gets wrong, in the true camera's frame (no world involved).
+
+    depth_ratio: median of the start's pelvis depth (`init_root_cam` z) / the true pelvis depth (MediaPipe's
+    metric body size sets it); root_deg: median angle between the bundle's camera-frame root orientation and the
+    true one (`R_cam_from_world @ R_world_from_pelvis`); root0_deg: the same on the first frame, which the glamr
+    protocol's heading alignment uses.
+    """
+    true_cam = np.einsum("tij,tj->ti", camera.R, truth_joints[:, 0]) + camera.t
+    out = {"depth_ratio": float("nan"), "root_deg": float("nan"), "root0_deg": float("nan")}
+    if bundle.init_root_cam is not None:
+        out["depth_ratio"] = float(np.median(bundle.init_root_cam[:, 2] / true_cam[:, 2]))
+    R_true = np.einsum("tij,tjk->tik", camera.R, truth_rotmats[:, 0])
+    D = np.einsum("tji,tjk->tik", bundle.init_local_rotmats[:, 0], R_true)
+    ang = np.degrees(np.arccos(np.clip((np.trace(D, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
+    out.update(root_deg=float(np.median(ang)), root0_deg=float(ang[0]))
+    return out
+
+
 def track_rendered(rendered: RenderedClip) -> tuple[TrackBundle, dict]:
     """The video through the front-end as `diffopt run` calls it (cached as bundle.npz beside the video)."""
     from diffopt_core.video.track import track_config, track_video_detailed
@@ -160,7 +180,8 @@ def run_one(segment: Segment, preset: str, seed: int, cfg: RenderBenchConfig, rc
             "render_wall_s": rendered.meta["wall_s"], "track_s": info["track_s"],
             "detected": detection_share(bundle), "camera_class": info["summary"].get("camera_motion"),
             "pelvis_px": pelvis_track_error_px(bundle, rendered.truth.joints_world, rendered.camera),
-            "true_pelvis_path_m": pelvis_path(rendered.truth.joints_world, rcfg.fps)}
+            "true_pelvis_path_m": pelvis_path(rendered.truth.joints_world, rcfg.fps),
+            **front_end_errors(bundle, rendered.truth.joints_world, rendered.truth.global_rotmats, rendered.camera)}
     log(f"{base['clip']} {preset} seed={seed}: rendered ({rendered.meta['render_fps']:.2f} fps), detected "
         f"{base['detected']:.0%}, hip-pelvis {base['pelvis_px']:.1f} px, prep {time.perf_counter() - t0:.0f} s")
     if (segment.clip.name, preset, seed, FRONT_END) not in done:
