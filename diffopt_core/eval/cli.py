@@ -156,7 +156,7 @@ def _render_bench(args: argparse.Namespace) -> int:
 
     if args.table:
         loaded = [RB.load_records(Path(p)) for p in args.table]
-        records = [r for recs, _ in loaded for r in recs]
+        records = RB.merge_records([recs for recs, _ in loaded])
         wall = sum(float(m.get("wall_s") or 0.0) for _, m in loaded)
         print(RB.markdown(records, {"wall_s": wall}))
         if "follow" in {r["preset"] for r in records}:

@@ -224,6 +224,19 @@ def load_records(path: Path | None) -> tuple[list[dict], dict]:
     return list(doc.get("records", [])), dict(doc.get("meta", {}))
 
 
+def merge_records(groups: list[list[dict]]) -> list[dict]:
+    """Records of several result files, the first of each (clip, preset, seed, method) kept (files that ran other
+    methods on the same videos each hold the front-end camera's record)."""
+    seen: set[tuple] = set()
+    out = []
+    for r in (r for g in groups for r in g):
+        key = (r["clip"], r["preset"], r["seed"], r["method"])
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out
+
+
 def save_records(path: Path, records: list[dict], meta: dict) -> None:
     from diffopt_core.io.atomic import write_atomic
 
