@@ -123,6 +123,17 @@ def test_twenty_rendered_frames_through_the_front_end(tmp_path: Path) -> None:
     # The camera convention end to end: the true pelvis, projected with the known intrinsics, lands on MediaPipe's
     # hips (the canonical pelvis sits a few cm above the hip line: 25 px is ~10 cm at this distance).
     assert pelvis_track_error_px(bundle, r.truth.joints_world, r.camera) < 25.0
+    # The runner on the same cache (no new render, the bundle reused): records, the JSON, a rerun that skips them.
+    from diffopt_core.eval.render_bench import RenderBenchConfig, load_records, run_render_bench
+
+    cfg = RenderBenchConfig(presets=("follow",), frames=20, methods=("init",))
+    out = tmp_path / "results.json"
+    records = run_render_bench([str(CLIP)], cfg, FAST, tmp_path, out, None, {})
+    assert [r["method"] for r in records] == ["front-end camera", "init"]
+    assert records[1]["error"] is None and records[1]["metrics"]["local"]["mpjpe"] < 250.0
+    assert records[0]["video_sha256"] == r.sha256
+    again = run_render_bench([str(CLIP)], cfg, FAST, tmp_path, out, None, {})
+    assert len(again) == 2 and load_records(out)[1]["complete"]
 
 
 @pytest.mark.slow
