@@ -338,6 +338,8 @@ def render_segment(segment: Segment, preset: str, seed: int, cache_root: Path, c
         tmp = Path(tmp_s)
         glb = tmp / "truth.glb"
         export_glb(motion, glb, body_mesh_for(motion, body), GlbConfig(include_camera=False, include_ground=False))
+        # The textures draw from the scenario's "shape" stream: a render draws no shape noise, and a stream of
+        # its own would change every cached video's bytes.
         spec = scene_spec(tmp, glb, camera, truth, cfg, stream(seed, truth.clip, truth.start, "shape"))
         (tmp / "scene.json").write_text(json.dumps(spec))
         out = run_scene(exe, tmp / "scene.json", cfg.timeout_s)

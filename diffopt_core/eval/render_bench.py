@@ -61,7 +61,7 @@ class RenderBenchConfig:
                            fit_preset=self.fit_preset, with_vertices=self.with_vertices)
 
 
-def camera_errors(R_pred: np.ndarray, t_pred: np.ndarray, truth: TrueCamera) -> dict[str, float]:
+def camera_errors(R_pred: np.ndarray, t_pred: np.ndarray, truth: TrueCamera, fps: float = 30.0) -> dict[str, float]:
     """How far a recovered camera is from the true one, in any world.
 
     rot_deg: mean angle between the recovered and true rotation of each frame relative to the first (world-free).
@@ -77,7 +77,7 @@ def camera_errors(R_pred: np.ndarray, t_pred: np.ndarray, truth: TrueCamera) -> 
     angle = np.degrees(np.arccos(np.clip((np.trace(D, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
     c_p = -np.einsum("tji,tj->ti", R_pred, t_pred)
     c_g = truth.centres
-    smooth = int(round(0.1 * 30)) or 1
+    smooth = max(int(round(0.1 * fps)), 1)
     true_path = path_length(uniform_filter1d(c_g, smooth, axis=0))
     pred_path = path_length(uniform_filter1d(c_p, smooth, axis=0))
     out = {"rot_deg": float(angle[1:].mean()) if len(angle) > 1 else 0.0, "path_m": pred_path,
@@ -376,7 +376,8 @@ def markdown(records: list[dict], meta: dict) -> str:
     parts += ["Means over clips and presets:", "", summary_table(records), ""]
     if fps:
         parts.append(f"Rendering: {np.mean(fps):.2f} frames/s mean ({min(fps):.2f}-{max(fps):.2f}) over "
-                     f"{len(fps)} videos; wall time {meta.get('wall_s', float('nan')):.0f} s.")
+                     f"{len(fps)} videos; wall time {meta.get('wall_s', float('nan')):.0f} s (summed over the "
+                     "result files).")
     return "\n".join(parts)
 
 
