@@ -182,3 +182,13 @@ def test_tables_list_every_clip_preset_and_the_follow_checks() -> None:
     synth = {"bandai/x/dataset-2_walk_a.bvh.gz": {"diffopt": {"local": {"mpjpe": 50.0}, "glamr": {"g_mpjpe": 70.0}}}}
     cmp = RB.compare_table(recs, synth)
     assert "| walk_a | diffopt | 50.0 / 70.0 | 90.0 / 100.0 | 90.0 / 100.0 |" in cmp
+
+
+def test_render_focal_is_the_front_ends_default_so_no_intrinsics_are_passed() -> None:
+    pytest.importorskip("cv2")
+    from diffopt_core.eval.render import focal_px
+    from diffopt_core.video.track import DEFAULT_FOV_DEG, default_intrinsics
+
+    cfg = RenderConfig()
+    K = default_intrinsics(cfg.image_size, DEFAULT_FOV_DEG)
+    assert np.allclose(K, [focal_px(cfg), focal_px(cfg), cfg.image_size[0] / 2, cfg.image_size[1] / 2])
