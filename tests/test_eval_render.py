@@ -157,6 +157,16 @@ def test_render_bench_without_blender_exits_2_naming_it(tmp_path: Path, capsys: 
     assert not (tmp_path / "x.json").exists()
 
 
+def test_a_bad_fit_override_is_refused_before_any_video(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from diffopt_core.cli import main
+
+    code = main(["render-bench", "--clips", str(CLIP), "--overrides", '{"camera_reg": 10}',
+                 "--json", str(tmp_path / "x.json")])
+    err = capsys.readouterr().err
+    assert code != 0 and "unknown option 'camera_reg'" in err and "weights" in err
+    assert not (tmp_path / "x.json").exists()
+
+
 def _record(method: str, preset: str, g: float, path: float) -> dict:
     cam = {"rot_deg": 0.1, "dir_deg": 2.0, "scale": 1.0, "path_ratio": 0.9, "path_m": 1.0, "true_path_m": 1.1,
            "ate_m": 0.01}

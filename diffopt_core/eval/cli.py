@@ -152,6 +152,7 @@ def _scenario(args: argparse.Namespace) -> int:
 def _render_bench(args: argparse.Namespace) -> int:
     from diffopt_core.eval import render_bench as RB
     from diffopt_core.eval.render import RenderConfig
+    from diffopt_core.fit.config import fit_preset, replace_nested
     from diffopt_core.io.fbx import BLENDER_INSTALL
 
     if args.table:
@@ -169,6 +170,8 @@ def _render_bench(args: argparse.Namespace) -> int:
     if not args.clips:
         print("error: --clips is required (or --table JSON)", file=sys.stderr)
         return 2
+    overrides = json.loads(args.overrides)
+    replace_nested(fit_preset(args.fit_preset), overrides)  # a bad override fails here, not once per video
     import shutil
 
     if shutil.which(args.blender) is None:
@@ -179,7 +182,8 @@ def _render_bench(args: argparse.Namespace) -> int:
 
     set_threads(args.threads)
     cfg = RB.RenderBenchConfig(presets=tuple(args.presets), seeds=tuple(args.seeds), methods=tuple(args.methods),
-                               frames=args.frames, fit_preset=args.fit_preset, with_vertices=args.vertices)
+                               frames=args.frames, fit_preset=args.fit_preset, with_vertices=args.vertices,
+                               fit_overrides=overrides)
     rcfg = RenderConfig(image_size=tuple(args.size))
     clips = [load_mocap_clip(p) for p in args.clips]
     prior = load_default_prior() if any(m not in ("init", "init-body") for m in cfg.methods) else None
@@ -234,6 +238,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--frames", type=int, default=60, help="frames per clip (its most dynamic window)")
     r.add_argument("--size", nargs=2, type=int, default=[640, 360], metavar=("W", "H"))
     r.add_argument("--fit-preset", default="fast")
+    r.add_argument("--overrides", default="{}", metavar="JSON",
+                   help='nested FitConfig overrides for every method, e.g. \'{"camera_reg": 10}\' (a fit variant)')
     r.add_argument("--threads", type=int, default=1)
     r.add_argument("--vertices", action="store_true", help="also MPVPE / G-MPVPE")
     r.add_argument("--cache", default="runs/render_bench", help="render cache folder (per clip, preset, seed)")

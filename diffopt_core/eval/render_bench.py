@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from diffopt_core.body.model import CanonicalBody, load_body
 from diffopt_core.errors import DiffoptError
 from diffopt_core.eval.alignment import umeyama
 from diffopt_core.eval.bench import METHODS, BenchConfig, fit_config_for
+from diffopt_core.fit.config import replace_nested
 from diffopt_core.eval.camera_path import path_length
 from diffopt_core.eval.clips import Segment
 from diffopt_core.eval.render import CAMERA_PRESETS, RenderConfig, RenderedClip, render_segment
@@ -55,6 +56,8 @@ class RenderBenchConfig:
     """FitConfig preset of the optimising methods."""
     with_vertices: bool = False
     """Compute MPVPE / G-MPVPE."""
+    fit_overrides: dict = field(default_factory=dict)
+    """Nested FitConfig overrides on top of every method's config (a variant of the fit, measured on pixels)."""
 
     def bench_config(self) -> BenchConfig:
         return BenchConfig(seeds=self.seeds, methods=self.methods, max_frames=self.frames,
@@ -199,6 +202,8 @@ def run_one(segment: Segment, preset: str, seed: int, cfg: RenderBenchConfig, rc
         rec = {**base, "method": method, "metrics": None, "camera": None, "error": None}
         try:
             fc = fit_config_for(method, bcfg, seed)
+            if cfg.fit_overrides:
+                fc = replace_nested(fc, cfg.fit_overrides)
             if METHODS[method] is None:
                 motion = initial_motion(bundle, fc, odometer=load_default_odometer() if method == "init-body"
                                         else None)

@@ -110,7 +110,9 @@ PRESET_ITERS: dict[str, StageIters] = dict(zip(PRESETS, (
 ), strict=True))
 
 
-def _replace_nested(obj, overrides: dict):
+def replace_nested(obj, overrides: dict):  # noqa: ANN001, ANN201 (any config dataclass)
+    """A copy of the config dataclass `obj` with nested `overrides` ({"iters": {"warmup": 10}}); ConfigError names an
+    unknown key."""
     kwargs = {}
     names = {f.name: f for f in dataclasses.fields(obj)}
     for key, value in overrides.items():
@@ -118,7 +120,7 @@ def _replace_nested(obj, overrides: dict):
             raise ConfigError(f"unknown option '{key}' for {type(obj).__name__}; known: {sorted(names)}")
         current = getattr(obj, key)
         if dataclasses.is_dataclass(current) and isinstance(value, dict):
-            value = _replace_nested(current, value)
+            value = replace_nested(current, value)
         elif dataclasses.is_dataclass(current):
             raise ConfigError(f"option '{key}' takes a mapping of {sorted(f.name for f in dataclasses.fields(current))}")
         kwargs[key] = value
@@ -129,7 +131,7 @@ def fit_preset(name: str = DEFAULT_PRESET, **overrides) -> FitConfig:
     """A preset (`jobspec.PRESETS`) with nested overrides, e.g. fit_preset("fast", iters={"warmup": 10})."""
     if name not in PRESET_ITERS:
         raise ConfigError(f"unknown preset '{name}'; choose one of {sorted(PRESET_ITERS)}")
-    cfg = _replace_nested(FitConfig(iters=PRESET_ITERS[name]), overrides)
+    cfg = replace_nested(FitConfig(iters=PRESET_ITERS[name]), overrides)
     for stage in ("warmup", "guidance", "finetune"):
         n = getattr(cfg.iters, stage)
         if not isinstance(n, int) or not 0 <= n <= 100_000:
