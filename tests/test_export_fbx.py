@@ -66,7 +66,7 @@ def test_the_command_and_the_pipeline_write_a_binary_fbx(motion_npz: Path, tmp_p
     run = export_configs(RunConfig(options=PipelineOptions(exports=("npz", "fbx")), fit=None))  # type: ignore[arg-type]
     assert run.fbx is not None and run.glb is not None
     (tmp_path / "out").mkdir()
-    (art,) = _export("fbx", load_motion(motion_npz), {}, tmp_path / "out", motion_npz, run, None)
+    (art,) = _export("fbx", load_motion(motion_npz), {}, None, tmp_path / "out", motion_npz, run, None)
     assert art.name == "motion.fbx" and art.media_type == "application/octet-stream"
     assert art.path.read_bytes()[:len(FBX_MAGIC)] == FBX_MAGIC
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["motion.fbx"]  # no GLB or temporary left

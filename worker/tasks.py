@@ -44,7 +44,7 @@ class Heartbeat(threading.Thread):
         self.cancel = threading.Event()
         self.lost = False
         self._halt = threading.Event()
-        self._started = time.monotonic()
+        self._t0 = time.monotonic()
 
     def update(self, progress: object) -> None:
         self.stage = getattr(progress, "stage", self.stage)
@@ -55,7 +55,7 @@ class Heartbeat(threading.Thread):
         session = get_sessionmaker(self.settings.resolved_database_url)()
         try:
             ours, cancel = jobstate.heartbeat(session, self.job_id, self.stage, self.fraction, self.frames,
-                                              eta_seconds(time.monotonic() - self._started, self.fraction))
+                                              eta_seconds(time.monotonic() - self._t0, self.fraction))
         finally:
             session.close()
         if not ours:
