@@ -55,6 +55,8 @@ def plot_trajectory_png(motion: Any, path: str | Path, dpi: int = 110) -> None:
     ax.plot(cam[:, 0], cam[:, 2], color="tab:orange", lw=1.5, ls="--", label="camera centre")
     ax.scatter(root[:1, 0], root[:1, 2], color="tab:green", zorder=3, label="start")
     ax.scatter(root[-1:, 0], root[-1:, 2], color="tab:red", zorder=3, label="end")
+    ax.scatter(cam[:1, 0], cam[:1, 2], color="tab:green", marker="s", s=18, zorder=3)  # the camera's start and end,
+    ax.scatter(cam[-1:, 0], cam[-1:, 2], color="tab:red", marker="s", s=18, zorder=3)  # so which way it went shows
     heading = np.asarray(motion.local_rotmats, dtype=np.float64)[:, 0, :, 2]  # body +Z in the world
     step = max(1, len(root) // 12)
     ax.quiver(root[::step, 0], root[::step, 2], heading[::step, 0], heading[::step, 2], color="tab:blue",
