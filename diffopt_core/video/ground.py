@@ -81,9 +81,8 @@ def fit_ground_plane(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, R: np.ndarra
     n = len(b0)
     idx = np.argsort(rng.random((config.ransac_iters, n)), axis=1)[:, :3]
     ms = plane_from_points(b0[idx], b1[idx], R, t)  # (B, 3)
-    counts = (_transfer_px(b0, q1, R + t[None, :, None] * ms[:, None, :], f) < config.inlier_px).sum(1)
-    best = ms[int(counts.argmax())]
-    inliers = _transfer_px(b0, q1, R + np.outer(t, best), f) < config.inlier_px
+    on_plane = _transfer_px(b0, q1, R + t[None, :, None] * ms[:, None, :], f) < config.inlier_px  # (B, N)
+    inliers = on_plane[int(on_plane.sum(1).argmax())]
     if inliers.sum() < max(config.min_points, config.min_inlier_share * n):
         return None
     m = plane_from_points(b0[inliers], b1[inliers], R, t)
