@@ -118,6 +118,8 @@ def test_planted_ankles_stand_on_the_floor(follow_scene, odometer):
     feet = m.joints_world[:, list(FOOT_JOINTS), 1] - m.rest_joints[list(FOOT_JOINTS), 1]
     assert feet.min() > -0.05  # nothing sinks through the floor
     assert result.report["foot_lock"] == "auto"
+    plant = result.report["foot_plant"]
+    assert plant["spans"] > 4 and plant["pin_error_after_mm"] < 0.5 * plant["pin_error_before_mm"]
 
 
 @pytest.mark.slow
@@ -126,6 +128,7 @@ def test_foot_lock_off_is_recorded_and_drops_the_contact_terms(follow_scene, odo
                                                  use_prior=False, foot_lock="off"), odometer=odometer)
     assert result.report["foot_lock"] == "off"
     assert all("contact_vel" not in s["final"] for s in result.report["stages"])
+    assert result.report["foot_plant"] is None
 
 
 @pytest.mark.slow

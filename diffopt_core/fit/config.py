@@ -13,6 +13,7 @@ from typing import Literal
 from diffopt_core.errors import ConfigError
 from diffopt_core.field.motion_field import FieldConfig
 from diffopt_core.fit.body_path import BodyPathConfig
+from diffopt_core.fit.foot_plant import PlantConfig
 from diffopt_core.jobspec import DEFAULT_FOOT_LOCK, DEFAULT_PRESET, FOOT_LOCK_MODES, PRESETS
 STRICT_FACTOR = 10.0
 """`foot_lock="strict"` multiplies the contact weights by this and locks every frame the odometer calls more
@@ -98,6 +99,9 @@ class FitConfig:
     foot_lock_in_guidance: bool = False
     """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
     docs/fit.md, "Foot lock")."""
+    plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
+    """The foot plant after stage 3 (`fit.foot_plant`): planted feet pinned by turning the legs; off with the foot
+    lock."""
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)

@@ -24,6 +24,7 @@ from diffopt_core.camera.refinement import CameraRefinement
 from diffopt_core.errors import CancelledError
 from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMotion
 from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
+from diffopt_core.fit.foot_plant import plant_feet
 from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
                                      root_acceleration, warmup_terms)
 from diffopt_core.fit.start import FitStart, floor_origin, prepare_start
@@ -266,7 +267,7 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
         runner.run("warmup", warm, warmup_step)
         runner.run("guidance", guide, guidance_step)
         runner.run("finetune", tune, lambda: _step(all_opt, _human_terms(p, True, True, use_sds), weights))
-    motion = _to_motion(p, cfg, use_sds)
+    motion, plant_report = _to_motion(p, cfg, use_sds)
     st = p.start
     report = {
         "start": {"kind": cfg.start if odometer is not None else "heuristic", "path_source": st.path_source,
@@ -276,6 +277,7 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
                   "contact_share": (float((st.contacts > 0.5).any(1).double().mean())
                                     if st.contacts is not None else None)},
         "foot_lock": cfg.foot_lock if p.contacts is not None else "off",
+        "foot_plant": plant_report,
         "software_version": __version__, "frames": bundle.num_frames, "fps": bundle.fps,
         "prior": {"used": use_sds, "name": getattr(prior, "name", None) if use_sds else None},
         "body": {"name": body.name, "rest_pose": body.rest_pose, "licence": body.licence,
@@ -289,7 +291,7 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
     return FitResult(motion=motion, report=report)
 
 
-def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
+def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> tuple[MotionData, dict | None]:
     with torch.no_grad():
         s = p.motion()
         R = s.local_rotmats.double()
@@ -298,12 +300,36 @@ def _to_motion(p: _Problem, cfg: FitConfig, prior_used: bool) -> MotionData:
         joints, _ = p.body.forward_kinematics(R, trans, rest)
         cam_R, cam_t, K = p.camera.rotation().double(), p.camera.translation().double(), p.camera.intrinsics().double()
     contacts = None if p.start.contacts is None else p.start.contacts.numpy()
-    return recentre(MotionData(
+    m = recentre(MotionData(
         fps=p.fps, local_rotmats=R.numpy(), root_trans=trans.numpy(), rest_joints=rest.numpy(),
         joints_world=joints.numpy(), cam_R=cam_R.numpy(), cam_t=cam_t.numpy(), cam_intrinsics=K.numpy(),
         image_size=np.asarray(p.image_size, dtype=np.int64), body_model=p.body.name, body_shape=p.start.shape.numpy(),
         prior_used=prior_used, config_json=cfg.to_json(), software_version=__version__,
     ), contacts)
+    if not cfg.plant.enabled or p.contacts is None:
+        return m, None
+    return _plant(p, cfg, m, contacts, torch.as_tensor(trans[0].numpy() - m.root_trans[0], dtype=torch.float32))
+
+
+def _plant(p: _Problem, cfg: FitConfig, m: MotionData, contacts: np.ndarray, origin: Tensor
+           ) -> tuple[MotionData, dict]:
+    """The foot plant on the recentred motion; its 2D term moves the joints back by `origin` (`recentre`'s shift)
+    into the world the camera was refined in."""
+    trainable = [q for q in p.camera.parameters() if q.requires_grad]
+    for q in trainable:
+        q.requires_grad_(False)
+    try:
+        planted = plant_feet(torch.as_tensor(m.local_rotmats, dtype=torch.float32),
+                             torch.as_tensor(m.root_trans, dtype=torch.float32), p.rest, p.fps, contacts,
+                             p.body.forward_kinematics, lambda j, G: p.loss_2d(j + origin, G), cfg.plant)
+    finally:
+        for q in trainable:
+            q.requires_grad_(True)
+    R, trans = planted.local_rotmats.double(), planted.root_trans.double()
+    with torch.no_grad():
+        joints, _ = p.body.forward_kinematics(R, trans, torch.as_tensor(m.rest_joints))
+    m.local_rotmats, m.root_trans, m.joints_world = R.numpy(), trans.numpy(), joints.numpy()
+    return m, planted.report
 
 
 def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
