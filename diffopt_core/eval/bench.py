@@ -36,6 +36,7 @@ METHODS: dict[str, dict[str, object] | None] = {
     "no-mdm": {"use_prior": False},
     "no-finetune": {"skip_finetune": True},
     "no-contact": {"foot_lock": "off"},
+    "no-plant": {"plant": {"enabled": False}},
 }
 """Method name -> FitConfig overrides (None: no optimisation: `init` is the heuristic start the bundle's poses give,
 unchanged so that "better than the input" keeps one meaning; `init-body` is the body-odometer start)."""
