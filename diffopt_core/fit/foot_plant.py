@@ -54,6 +54,9 @@ class PlantConfig:
     of another length."""
     offset: float = 1.0
     """Weight of the squared offset angle (rad^2), per leg joint and frame."""
+    floor: float = 1e4
+    """Weight of the squared depth of any foot point below its planted height, on every frame (m^2): a turned
+    ankle must not push the toes through the floor."""
     root: float = 1e3
     """Weight of the squared pelvis shift (m^2): 1 cm costs 0.1, so the legs do most of the work."""
     smooth: float = 100.0
@@ -153,9 +156,13 @@ def plant_feet(local_rotmats: Tensor, root_trans: Tensor, rest: Tensor, fps: flo
     def height_error(joints: Tensor) -> Tensor:
         return joints[:, foot, 1] - targets[..., 1]
 
+    def height_error_all(joints: Tensor) -> Tensor:
+        return joints[:, foot, 1] - rest[foot, 1]
+
     for _ in range(cfg.steps):
         joints, G = forward(posed(), root_trans + shift, rest)
         loss = cfg.pin * (w * (pin_error(joints).pow(2) + cfg.pin_height * height_error(joints).pow(2))).sum() / w.sum()
+        loss = loss + cfg.floor * torch.relu(-height_error_all(joints)).pow(2).sum(-1).mean()
         loss = loss + cfg.offset * omega.pow(2).sum(-1).mean() + cfg.root * shift.pow(2).sum(-1).mean()
         if omega.shape[0] > 1:
             loss = loss + cfg.smooth * ((omega[1:] - omega[:-1]).pow(2).sum(-1).mean()

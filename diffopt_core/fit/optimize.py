@@ -329,7 +329,7 @@ def _plant(p: _Problem, cfg: FitConfig, m: MotionData, contacts: np.ndarray, ori
     with torch.no_grad():
         joints, _ = p.body.forward_kinematics(R, trans, torch.as_tensor(m.rest_joints))
     m.local_rotmats, m.root_trans, m.joints_world = R.numpy(), trans.numpy(), joints.numpy()
-    return m, planted.report
+    return recentre(m, contacts), planted.report  # the pelvis shift moved frame 0 off the origin
 
 
 def recentre(m: MotionData, contacts: np.ndarray | None = None) -> MotionData:
