@@ -107,8 +107,9 @@ def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
     it = {"warmup": 5, "guidance": 3, "finetune": 3}
     a = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
     b = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
-    # Equal up to the order of float32 reductions across threads (0.01 mm).
-    np.testing.assert_allclose(a.joints_world, b.joints_world, atol=1e-5)
+    # Equal up to the order of float32 reductions across threads, which the foot plant's 120 steps after the fit
+    # grow from about 0.01 mm to about 0.06 mm (0.1 mm allowed; another seed moves joints by over 1 mm).
+    np.testing.assert_allclose(a.joints_world, b.joints_world, atol=1e-4)
     c = fit(noisy_scene.bundle, quick(iters=it, seed=4)).motion
     assert np.abs(a.joints_world - c.joints_world).max() > 1e-3
 
