@@ -153,16 +153,13 @@ def plant_feet(local_rotmats: Tensor, root_trans: Tensor, rest: Tensor, fps: flo
     def pin_error(joints: Tensor) -> Tensor:
         return (joints[:, foot] - targets)[..., [0, 2]].norm(dim=-1)
 
-    def height_error(joints: Tensor) -> Tensor:
-        return joints[:, foot, 1] - targets[..., 1]
-
-    def height_error_all(joints: Tensor) -> Tensor:
+    def height(joints: Tensor) -> Tensor:  # above the planted height (the pins' own height where w > 0)
         return joints[:, foot, 1] - rest[foot, 1]
 
     for _ in range(cfg.steps):
         joints, G = forward(posed(), root_trans + shift, rest)
-        loss = cfg.pin * (w * (pin_error(joints).pow(2) + cfg.pin_height * height_error(joints).pow(2))).sum() / w.sum()
-        loss = loss + cfg.floor * torch.relu(-height_error_all(joints)).pow(2).sum(-1).mean()
+        loss = cfg.pin * (w * (pin_error(joints).pow(2) + cfg.pin_height * height(joints).pow(2))).sum() / w.sum()
+        loss = loss + cfg.floor * torch.relu(-height(joints)).pow(2).sum(-1).mean()
         loss = loss + cfg.offset * omega.pow(2).sum(-1).mean() + cfg.root * shift.pow(2).sum(-1).mean()
         if omega.shape[0] > 1:
             loss = loss + cfg.smooth * ((omega[1:] - omega[:-1]).pow(2).sum(-1).mean()
@@ -177,7 +174,7 @@ def plant_feet(local_rotmats: Tensor, root_trans: Tensor, rest: Tensor, fps: flo
         R, trans = posed(), root_trans + shift
         joints, _ = forward(R, trans, rest)
         before, after = pin_error(joints0)[w > 0], pin_error(joints)[w > 0]
-        lift = height_error(joints)[w > 0].abs()
+        lift = height(joints)[w > 0].abs()
     report.update(steps=cfg.steps, pin_error_before_mm=round(1000 * float(before.mean()), 2),
                   pin_error_after_mm=round(1000 * float(after.mean()), 2),
                   planted_height_error_mm=round(1000 * float(lift.mean()), 2),
