@@ -42,11 +42,18 @@ def threads(intra_op: int) -> Iterator[None]:
 
 @contextmanager
 def seeded(seed: int) -> Iterator[None]:
-    """Torch's global generator seeded with `seed` inside the block (module initialisation draws from it); the
-    caller's generator state is restored after it."""
+    """Torch's global generator seeded with `seed` and its deterministic kernels on inside the block, so that the
+    same seed gives the same numbers bit for bit at any thread count (with two threads, some CPU kernels' order of
+    accumulation varied from run to run, and the fit's steps grew that to 0.1 mm). Module initialisation draws from
+    the generator. The caller's generator and setting are restored after the block."""
+    deterministic = torch.are_deterministic_algorithms_enabled()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        yield
+        torch.use_deterministic_algorithms(True)
+        try:
+            yield
+        finally:
+            torch.use_deterministic_algorithms(deterministic)
 
 
 def quiet_python_noise() -> None:

@@ -105,11 +105,11 @@ def _reprojection(m, bundle) -> float:
 @pytest.mark.slow
 def test_same_seed_same_result_and_other_seed_differs(noisy_scene):
     it = {"warmup": 5, "guidance": 3, "finetune": 3}
+    # Bit for bit, on two threads (the suite's), and the first fit in a process too: loading the shipped odometer
+    # inside the first fit once drew from the seeded generator and moved that fit's joints by 0.18 m.
     a = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
     b = fit(noisy_scene.bundle, quick(iters=it, seed=3)).motion
-    # Equal up to the order of float32 reductions across threads, which the foot plant's 120 steps after the fit
-    # grow from about 0.01 mm to about 0.06 mm (0.1 mm allowed; another seed moves joints by over 1 mm).
-    np.testing.assert_allclose(a.joints_world, b.joints_world, atol=1e-4)
+    np.testing.assert_array_equal(a.joints_world, b.joints_world)
     c = fit(noisy_scene.bundle, quick(iters=it, seed=4)).motion
     assert np.abs(a.joints_world - c.joints_world).max() > 1e-3
 
@@ -154,6 +154,7 @@ def test_the_fit_leaves_the_callers_threads_and_random_generator_alone(noisy_sce
         iters = {"warmup": 3, "guidance": 3, "finetune": 3}
         a = fit(noisy_scene.bundle, quick(iters=iters)).motion
         assert torch.get_num_threads() == 1 and torch.equal(torch.get_rng_state(), state)
+        assert not torch.are_deterministic_algorithms_enabled()
         torch.manual_seed(456)  # another caller state: the fit's own draws still follow its seed
         b = fit(noisy_scene.bundle, quick(iters=iters)).motion
         np.testing.assert_array_equal(a.joints_world, b.joints_world)

@@ -74,6 +74,20 @@ def test_odometer_finds_the_contacts_and_the_speed_of_a_held_out_walk(follow_sce
         assert abs(speed.mean() - np.linalg.norm(truth[:, 4:6], axis=1).mean()) < 0.2  # m/s, a ~1.1 m/s walk
 
 
+def test_loading_the_shipped_checkpoints_leaves_the_callers_random_generator_alone():
+    """The first fit in a worker loads them under its seed: a draw there gave that fit other results than the next
+    one with the same seed (0.18 m apart on the fit tests' walk)."""
+    from diffopt_core.odometer.model import DEFAULT_CHECKPOINT as ODOMETER, load_odometer
+    from diffopt_core.prior.checkpoint import load_checkpoint
+    from diffopt_core.prior.sds import DEFAULT_CHECKPOINT as PRIOR
+
+    torch.manual_seed(0)
+    state = torch.get_rng_state()
+    load_odometer(ODOMETER)
+    load_checkpoint(PRIOR)
+    assert torch.equal(torch.get_rng_state(), state)
+
+
 def test_a_static_camera_cannot_explain_a_walk_and_the_path_follows_the_body():
     fps, T = 30.0, 90
     v = np.tile([0.0, 0.0, 1.3], (T, 1))  # the body says 1.3 m/s along +Z

@@ -134,7 +134,8 @@ def save_odometer(path: str | Path, model: BodyOdometer) -> None:
 def load_odometer(path: str | Path) -> BodyOdometer:
     """Load a checkpoint written by `save_odometer` (weights_only: no pickled code runs)."""
     blob = load_blob(path, FORMAT, "odometer")
-    net = OdometerNet(OdometerConfig(**blob["config"]))
+    with torch.random.fork_rng(devices=[]):  # the layers' random init must not move the caller's generator
+        net = OdometerNet(OdometerConfig(**blob["config"]))
     net.load_state_dict({k: v.float() for k, v in blob["state_dict"].items()})
     net.eval()
     return BodyOdometer(net, blob["in_mean"].float(), blob["in_std"].float(), blob["out_mean"].float(),

@@ -50,7 +50,8 @@ def save_checkpoint(path: str | Path, denoiser: Denoiser, mean: torch.Tensor, st
 def load_checkpoint(path: str | Path) -> PriorModel:
     """Load a checkpoint written by `save_checkpoint` (weights_only: no pickled code runs)."""
     blob = load_blob(path, FORMAT, "prior")
-    model = Denoiser(DenoiserConfig(**blob["denoiser"]))
+    with torch.random.fork_rng(devices=[]):  # the layers' random init must not move the caller's generator
+        model = Denoiser(DenoiserConfig(**blob["denoiser"]))
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
     model.eval()
     for p in model.parameters():
