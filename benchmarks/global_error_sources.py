@@ -30,7 +30,7 @@ from diffopt_core.eval.scenario import make_scenario  # noqa: E402
 from diffopt_core.eval.scenario_config import scenario_preset  # noqa: E402
 from diffopt_core.fit import fit, fit_preset, initial_motion, start  # noqa: E402
 from diffopt_core.odometer import load_default_odometer  # noqa: E402
-from diffopt_core.prior import load_default_prior  # noqa: E402
+from diffopt_core.prior import SDSConfig, load_default_prior  # noqa: E402
 from diffopt_core.runtime import set_threads  # noqa: E402
 
 YAW_GRID = np.radians(np.arange(-180.0, 180.0, 0.5))
@@ -64,13 +64,15 @@ def main() -> int:
             scn = make_scenario(seg.clip, cfg, seed, seg.start, seg.length, body)
             for variant in args.variants:
                 kind, overrides = VARIANTS[variant]
+                overrides = dict(overrides)
+                sds = SDSConfig(**overrides.pop("sds", {}))
                 if args.true_scale:
                     overrides = {**overrides, "path": {**overrides.get("path", {}), "scale": "stance-foot"}}
                 fc = fit_preset("default", seed=seed, **overrides)
                 truth = mock.patch.object(start, "stance_foot_scale", lambda *_: 1.0 / scn.camera.slam_scale)
                 with truth if args.true_scale else contextlib.nullcontext():
                     m = (initial_motion(scn.bundle, fc, body, odometer=odometer) if kind == "init"
-                         else fit(scn.bundle, fc, prior, body=body, odometer=odometer).motion)
+                         else fit(scn.bundle, fc, prior.with_config(sds), body=body, odometer=odometer).motion)
                 e = errors(m.joints_world, m.local_rotmats[:, 0], scn.truth.joints_world, scn.truth.local_rotmats[:, 0])
                 rows[variant].append(e)
                 print(f"{Path(name).name} seed {seed} {variant}: G-MPJPE {e[0]:.1f}, best first yaw {e[1]:.1f}",

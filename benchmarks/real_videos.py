@@ -2,6 +2,7 @@
 
     python benchmarks/real_videos.py --preset default --label main        # fits every video, writes the table
     python benchmarks/real_videos.py --table benchmarks/results/real_videos_main.json
+    python benchmarks/real_videos.py --mocap-reference CLIP [CLIP ...]   # the foot columns on real mocap
 
 Each video is tracked once into runs/videos/<name>/bundle.npz (reused when present), then fitted; results are
 written after every video, so an interrupted run continues. Per video:
@@ -46,20 +47,47 @@ def physics(m: MotionData) -> dict[str, float]:
     path = float(np.linalg.norm(np.diff(pelvis, axis=0), axis=1).sum())
     net = float(np.linalg.norm(pelvis[-1] - pelvis[0]))
     centres = -np.einsum("tba,tb->ta", m.cam_R, m.cam_t)
-    feet = m.joints_world[:, list(FOOT_JOINTS)]
-    height = feet[..., 1] - m.rest_joints[list(FOOT_JOINTS), 1]
-    near = height < NEAR_FLOOR_M
-    both = near[1:] & near[:-1]
-    step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
-    ankles = [JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"]]
     return {
         "frames": T, "seconds": round(duration, 2), "net_m": net, "path_m": path, "net_speed_ms": net / duration,
         "mean_speed_ms": path / duration,
         "camera_path_m": float(np.linalg.norm(np.diff(centres, axis=0), axis=1).sum()),
-        "near_floor_share": float(near.any(1).mean()),
-        "skate_ms": float(step[both].mean()) if both.any() else float("nan"),
-        "ankle_low_m": float((m.joints_world[:, ankles, 1] - m.rest_joints[ankles, 1]).min()),
+        **foot_physics(m.joints_world, m.rest_joints, fps),
     }
+
+
+def foot_physics(joints: np.ndarray, rest_joints: np.ndarray, fps: float) -> dict[str, float]:
+    """near_floor_share, skate_ms and ankle_low_m of (T, 22, 3) joints (floor at y = 0)."""
+    feet = joints[:, list(FOOT_JOINTS)]
+    height = feet[..., 1] - rest_joints[list(FOOT_JOINTS), 1]
+    near = height < NEAR_FLOOR_M
+    both = near[1:] & near[:-1]
+    step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    ankles = [JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"]]
+    return {"near_floor_share": float(near.any(1).mean()),
+            "skate_ms": float(step[both].mean()) if both.any() else float("nan"),
+            "ankle_low_m": float((joints[:, ankles, 1] - rest_joints[ankles, 1]).min())}
+
+
+def mocap_reference(paths: list[Path], fps: float = 30.0) -> str:
+    """The foot columns on real motion: each clip's ground truth as the benchmark builds it (the canonical body,
+    floor at y = 0), whole clip at `fps`. What a perfect recovery of that motion would score."""
+    from diffopt_core.eval.clips import load_mocap_clip
+    from diffopt_core.eval.ground_truth import build_ground_truth
+
+    lines = ["| clip | frames | mean pelvis speed m/s | near_floor_share | skate_ms | ankle_low_m |",
+             "|---|---:|---:|---:|---:|---:|"]
+    rows = []
+    for path in paths:
+        gt = build_ground_truth(load_mocap_clip(path), fps)
+        row = foot_physics(gt.joints_world, gt.rest_joints, fps)
+        speed = float(np.linalg.norm(np.diff(gt.joints_world[:, 0, [0, 2]], axis=0), axis=1).mean() * fps)
+        rows.append((speed, row))
+        lines.append(f"| {path.name} | {gt.num_frames} | {speed:.2f} | {row['near_floor_share']:.2f} | "
+                     f"{row['skate_ms']:.2f} | {row['ankle_low_m']:.3f} |")
+    mean = {k: np.mean([r[k] for _, r in rows]) for k in ("near_floor_share", "skate_ms", "ankle_low_m")}
+    lines.append(f"| mean of {len(rows)} | | {np.mean([s for s, _ in rows]):.2f} | {mean['near_floor_share']:.2f} | "
+                 f"{mean['skate_ms']:.2f} | {mean['ankle_low_m']:.3f} |")
+    return "\n".join(lines)
 
 
 def cadence_steps_s(keypoints: np.ndarray, fps: float) -> float:
@@ -141,7 +169,12 @@ def main() -> int:
     ap.add_argument("--table", type=Path, default=None, help="print the Markdown table of a results file")
     ap.add_argument("--fill-cadence", type=Path, default=None,
                     help="add cadence_steps_s to a results file from the cached bundles (runs/videos/*/bundle.npz)")
+    ap.add_argument("--mocap-reference", type=Path, nargs="+", default=None, metavar="CLIP",
+                    help="print the foot columns of these mocap clips' ground truth instead (no video, no fit)")
     args = ap.parse_args()
+    if args.mocap_reference:
+        print(mocap_reference(args.mocap_reference))
+        return 0
     if args.fill_cadence:
         from diffopt_core.io.bundle import load_bundle
 

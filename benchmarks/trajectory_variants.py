@@ -31,7 +31,7 @@ from diffopt_core.eval.scenario_config import scenario_preset  # noqa: E402
 from diffopt_core.eval.score import score_motion  # noqa: E402
 from diffopt_core.fit import fit, fit_preset, initial_motion  # noqa: E402
 from diffopt_core.odometer import load_default_odometer  # noqa: E402
-from diffopt_core.prior import load_default_prior  # noqa: E402
+from diffopt_core.prior import SDSConfig, load_default_prior  # noqa: E402
 from diffopt_core.prior.dataset import is_held_out  # noqa: E402
 from diffopt_core.runtime import set_threads  # noqa: E402
 
@@ -84,9 +84,30 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-trans-anchor-0.1": ("fit", {"weights": {"warmup_trans": 0.1}}),
     "fit-trans-anchor-0.01": ("fit", {"weights": {"warmup_trans": 0.01}}),
     "fit-no-contact-trans-anchor-0.1": ("fit", {"foot_lock": "off", "weights": {"warmup_trans": 0.1}}),
+    "fit-anchor-scale": ("fit", {"anchor_follows_scale": True}),
+    "fit-anchor-scale-camera-reg-10": ("fit", {"anchor_follows_scale": True, "weights": {"camera_reg": 10.0}}),
+    "fit-camera-reg-10": ("fit", {"weights": {"camera_reg": 10.0}}),
+    "fit-anchor-scale-trans-anchor-0.1": ("fit", {"anchor_follows_scale": True, "weights": {"warmup_trans": 0.1}}),
+    "fit-anchor-scale-sds-anneal": ("fit", {"anchor_follows_scale": True, "sds": {"schedule": "anneal"}}),
+    # "sds" keys set the prior's SDSConfig (diffopt_core.prior.sds) for that variant, the rest the FitConfig
+    "fit-sds-anneal": ("fit", {"sds": {"schedule": "anneal"}}),
+    "fit-sds-anneal-200-950": ("fit", {"sds": {"schedule": "anneal", "t_min": 200, "anneal_band": 200}}),
+    "fit-sds-200-950": ("fit", {"sds": {"t_min": 200}}),
+    "fit-sds-sigma": ("fit", {"sds": {"weighting": "sigma"}}),
+    "fit-sds-4-windows": ("fit", {"sds": {"windows_per_step": 4}}),
+    "fit-sds-ddim-4": ("fit", {"sds": {"ddim_steps": 4}}),
+    "fit-sds-0.3": ("fit", {"weights": {"sds": 0.3}}),
+    "fit-no-finetune": ("fit", {"skip_finetune": True}),
+    "fit-no-finetune-anchor-in-guidance": ("fit", {"skip_finetune": True, "anchor_in_guidance": True}),
+    "fit-anchor-in-guidance": ("fit", {"anchor_in_guidance": True}),
 }
 METRICS = (("glamr", "g_mpjpe"), ("emdb2", "w_mpjpe100"), ("local", "pa_mpjpe"), ("emdb2", "foot_sliding"),
            ("plausibility", "foot_skating"), ("plausibility", "reprojection_px"))
+
+
+def path_length(joints: np.ndarray) -> float:
+    """Planar path length of the pelvis, metres."""
+    return float(np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=1).sum())
 
 
 def pan_camera(bundle):  # noqa: ANN001, ANN201 (TrackBundle)
@@ -120,25 +141,29 @@ def main() -> int:
             bundle = pan_camera(scn.bundle) if args.camera == "pan" else scn.bundle
             for variant in args.variants:
                 kind, overrides = VARIANTS[variant]
+                overrides = dict(overrides)
+                sds = SDSConfig(**overrides.pop("sds", {}))
                 fc = fit_preset(args.preset, seed=seed, **overrides)
                 t0 = time.perf_counter()
                 if kind == "init":
                     motion = initial_motion(bundle, fc, body, odometer=odometer)
                 else:
-                    motion = fit(bundle, fc, prior, body=body, odometer=odometer).motion
+                    motion = fit(bundle, fc, prior.with_config(sds), body=body, odometer=odometer).motion
                 m = score_motion(motion, scn, body, None, False)
                 rows.append({"clip": name, "seed": seed, "variant": variant, "seconds": time.perf_counter() - t0,
-                             **{k: m[f][k] for f, k in METRICS}})
+                             **{k: m[f][k] for f, k in METRICS},
+                             "path_ratio": path_length(motion.joints_world) / path_length(scn.truth.joints_world)})
                 print(json.dumps(rows[-1]), flush=True)
                 if args.json:
                     args.json.write_text(json.dumps({"args": vars(args) | {"json": str(args.json)}, "rows": rows},
                                                     indent=1))
     print(f"\n{args.camera} camera, {len(clips)} clips x seeds {args.seeds}, fit preset {args.preset}\n")
-    print("| variant | " + " | ".join(k for _, k in METRICS) + " |")
-    print("|---|" + "---:|" * len(METRICS))
+    print("| variant | " + " | ".join(k for _, k in METRICS) + " | path / truth (median) |")
+    print("|---|" + "---:|" * (len(METRICS) + 1))
     for variant in args.variants:
         sel = [r for r in rows if r["variant"] == variant]
-        print(f"| {variant} | " + " | ".join(f"{np.nanmean([r[k] for r in sel]):.1f}" for _, k in METRICS) + " |")
+        print(f"| {variant} | " + " | ".join(f"{np.nanmean([r[k] for r in sel]):.1f}" for _, k in METRICS)
+              + f" | {np.median([r['path_ratio'] for r in sel]):.2f} |")
     return 0
 
 

@@ -79,6 +79,24 @@ def test_bad_config_is_refused():
         BenchConfig(methods=("init", "magic")).check()
     with pytest.raises(ConfigError, match="protocol"):
         BenchConfig(protocol="half").check()
+    with pytest.raises(ConfigError, match="unknown option 'anchor_follow'"):
+        BenchConfig(fit_overrides={"anchor_follow": True}).check()
+    from diffopt_core.eval.cli import _overrides
+
+    with pytest.raises(ConfigError, match="--overrides is not JSON"):
+        _overrides("{camera_reg: 10}")
+    with pytest.raises(ConfigError, match="JSON object"):
+        _overrides("[1]")
+
+
+def test_fit_overrides_change_the_optimising_methods_and_leave_the_starts_alone():
+    from diffopt_core.eval.bench import fit_config_for
+
+    cfg = BenchConfig(fit_overrides={"weights": {"camera_reg": 10.0}})
+    assert fit_config_for("diffopt", cfg, 0).weights.camera_reg == 10.0
+    assert fit_config_for("no-mdm", cfg, 0).weights.camera_reg == 10.0
+    assert fit_config_for("no-mdm", cfg, 0).use_prior is False
+    assert fit_config_for("init", cfg, 0) == fit_config_for("init", BenchConfig(), 0)
 
 
 def test_seed_table_pairs_runs_by_segment_and_seed():

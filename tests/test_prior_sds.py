@@ -67,6 +67,30 @@ def test_same_generator_seed_gives_the_same_loss_and_windows_cover_long_motions(
     assert touched.float().mean() > 0.9  # random windows reach the whole motion
 
 
+def test_the_annealed_schedule_moves_its_band_from_high_to_low_t_and_the_fit_drives_it() -> None:
+    prior = _toy_prior(SDSConfig(t_min=200, t_max=900, schedule="anneal", anneal_band=100))
+    assert prior.timestep_range(0.0) == (850, 900)
+    assert prior.timestep_range(0.5) == (500, 600)
+    assert prior.timestep_range(1.0) == (200, 250)
+    assert prior.timestep_range(None) == (200, 900)  # no progress known: the whole range
+    assert _toy_prior(SDSConfig(t_min=200, t_max=900)).timestep_range(0.0) == (200, 900)  # uniform ignores it
+
+    from diffopt_core.fit.optimize import _Runner
+
+    class Problem:
+        sds_progress = None
+
+    seen: list[tuple[str, float | None]] = []
+    p = Problem()
+    runner = _Runner(p, 3 + 2 * 4 + 4, None, None, sds_total=8)
+    runner.run("warmup", 3, lambda: seen.append(("warmup", p.sds_progress)) or {})
+    runner.run("guidance", 4, lambda: seen.append(("guidance", p.sds_progress)) or {})
+    runner.run("finetune", 4, lambda: seen.append(("finetune", p.sds_progress)) or {})
+    progress = [f for stage, f in seen if stage != "warmup"]
+    assert [f for stage, f in seen if stage == "warmup"] == [None, None, None]
+    assert progress[0] == 0.0 and progress[-1] == 1.0 and progress == sorted(progress)
+
+
 def test_short_motion_uses_all_frames_and_too_short_is_refused() -> None:
     prior = _toy_prior(SDSConfig(window=64))
     j = walking_motion(12).requires_grad_(True)

@@ -31,6 +31,7 @@ class CameraRefinement(nn.Module):
         self.log_s_f = nn.Parameter(torch.zeros(()))
         self.static = static
         centres = -(R_in.transpose(1, 2) @ t_in[..., None])[..., 0].float()
+        self.register_buffer("centres_in", centres)
         self.register_buffer("centre_in", centres.mean(0, keepdim=True).expand_as(centres).clone())
         if static:
             for p in (self.b_t, self.log_s_t):

@@ -23,6 +23,7 @@ from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.eval.score import nan_metrics, score_motion, truth_vertices
 from diffopt_core.fit import FitConfig, fit, fit_preset, initial_motion
+from diffopt_core.fit.config import replace_nested
 from diffopt_core.odometer import load_default_odometer
 from diffopt_core.prior.interface import MotionPrior
 
@@ -65,6 +66,9 @@ class BenchConfig:
     """Torch threads per fit, set by the entry point that runs the benchmark (`runtime.set_threads`)."""
     with_vertices: bool = True
     """Compute MPVPE and G-MPVPE (skinning costs about 1.5 s per 100 frames per method)."""
+    fit_overrides: dict = field(default_factory=dict)
+    """Nested FitConfig overrides on top of every optimising method's config (a variant of the fit); `init` and
+    `init-body` are left as they are."""
 
     def check(self) -> None:
         """Raise ConfigError on an unknown method or protocol or a bad budget."""
@@ -77,6 +81,7 @@ class BenchConfig:
             raise ConfigError(f"max_frames must be at least 10, got {self.max_frames}")
         if not self.seeds:
             raise ConfigError("at least one seed is needed")
+        replace_nested(fit_preset(self.fit_preset), self.fit_overrides)  # an unknown option fails here, not per run
 
 
 @dataclass
@@ -132,7 +137,8 @@ def fit_config_for(method: str, cfg: BenchConfig, seed: int) -> FitConfig:
     base: dict[str, object] = {"seed": int(seed)}
     if cfg.iters is not None:
         base["iters"] = {"warmup": cfg.iters[0], "guidance": cfg.iters[1], "finetune": cfg.iters[2]}
-    return fit_preset(cfg.fit_preset, **base, **(overrides or {}))
+    fc = fit_preset(cfg.fit_preset, **base, **(overrides or {}))
+    return replace_nested(fc, cfg.fit_overrides) if overrides is not None and cfg.fit_overrides else fc
 
 
 def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior | None,

@@ -81,6 +81,17 @@ def _prior_steps(prior: object | None) -> int | None:
     return meta.get("steps")
 
 
+def _overrides(text: str) -> dict:
+    """--overrides: a JSON object of nested FitConfig options."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"--overrides is not JSON ({e}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise ConfigError(f"--overrides must be a JSON object of FitConfig options, got {text!r}")
+    return value
+
+
 def _bench(args: argparse.Namespace) -> int:
     from diffopt_core.prior import load_default_prior, load_prior
 
@@ -88,7 +99,7 @@ def _bench(args: argparse.Namespace) -> int:
     cfg = BenchConfig(preset=args.preset, seeds=tuple(args.seeds), protocol=args.protocol,
                       methods=tuple(args.methods), max_frames=args.max_frames, fit_preset=args.fit_preset,
                       iters=tuple(args.iters) if args.iters else None, threads=args.threads,
-                      with_vertices=not args.no_vertices)
+                      with_vertices=not args.no_vertices, fit_overrides=_overrides(args.overrides))
     cfg.check()
     clips = [load_mocap_clip(p) for p in args.clips]
     prior = load_prior(args.prior) if args.prior else load_default_prior()
@@ -170,7 +181,7 @@ def _render_bench(args: argparse.Namespace) -> int:
     if not args.clips:
         print("error: --clips is required (or --table JSON)", file=sys.stderr)
         return 2
-    overrides = json.loads(args.overrides)
+    overrides = _overrides(args.overrides)
     replace_nested(fit_preset(args.fit_preset), overrides)  # a bad override fails here, not once per video
     import shutil
 
@@ -220,6 +231,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--no-vertices", action="store_true", help="skip MPVPE / G-MPVPE (skinning)")
     b.add_argument("--prior", default=None, metavar="CKPT", help="prior checkpoint (default: the shipped one)")
     b.add_argument("--allow-seen-clips", action="store_true", help="allow clips the prior was trained on")
+    b.add_argument("--overrides", default="{}", metavar="JSON",
+                   help="nested FitConfig overrides for every optimising method (a fit variant), e.g. "
+                        '\'{"weights": {"camera_reg": 10}}\'')
     b.add_argument("--resume", action="store_true",
                    help="keep the finished runs of an interrupted run in --json and run only the rest")
     b.set_defaults(func=_bench)

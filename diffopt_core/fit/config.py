@@ -71,6 +71,11 @@ class FitConfig:
     """Adam learning rate of the per-sequence log scales of translation and focal length."""
     anchor_frame: Literal["camera", "world"] = "world"
     """Frame of the root orientation/translation anchors of L_warmup: the camera's (as estimated) or the world's."""
+    anchor_follows_scale: bool = False
+    """The world root-translation anchor follows the camera's refined translation scale: its target is the start
+    path with the camera centres' part rescaled, x_init + (s_t - 1) C_start, so that the scale can move where the
+    foot lock and the prior ask it to instead of being held by the anchor at the start's scale. Off: it won on
+    the validation clips and lost on the held-out benchmark (`docs/fit.md`)."""
     gm_sigma_px: float = 100.0
     """Geman-McClure scale, in pixels of the normalised person box."""
     person_box_px: float = 1000.0
@@ -96,6 +101,9 @@ class FitConfig:
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Contact terms in stages 2-3 (needs the odometer's contacts), one of `jobspec.FOOT_LOCK_MODES`: off, auto
     (weights as configured) or strict."""
+    anchor_in_guidance: bool = False
+    """Also hold the root orientation and translation to the start in stage 2's human step (the paper's stage 2
+    has only L_Diff and the pose anchor there; measured in docs/fit.md, "Stage 3 and the SDS stage alone")."""
     foot_lock_in_guidance: bool = False
     """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
     docs/fit.md, "Foot lock")."""

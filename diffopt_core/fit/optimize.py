@@ -75,6 +75,8 @@ class _Problem:
     image_size: tuple[int, int]
     contacts: Tensor | None = None
     """(T, 4) foot-lock weights, None when the foot lock is off or no odometer ran."""
+    sds_progress: float | None = None
+    """How far through the SDS stages the fit is (0..1), for the prior's timestep schedule; set by `_Runner`."""
 
     def sample(self) -> tuple[MotionSample, Tensor, Tensor]:
         s = self.motion()
@@ -85,7 +87,10 @@ class _Problem:
         """L_warmup. With anchor_frame="camera" the root terms compare camera-frame quantities (what the
         regressor and the frustum heuristic actually estimate), so a refined camera carries the anchor with it."""
         if self.cfg.anchor_frame == "world":
-            return warmup_terms(s.pose_6d, s.orient_6d, s.root_trans, self.theta_init, self.x_init)
+            x_target = self.x_init
+            if self.cfg.anchor_follows_scale and not self.camera.static:
+                x_target = x_target + (torch.exp(self.camera.log_s_t) - 1.0) * self.camera.centres_in
+            return warmup_terms(s.pose_6d, s.orient_6d, s.root_trans, self.theta_init, x_target)
         R, t = self.camera.rotation(), self.camera.translation()
         orient_cam = rotmat_to_rot6d(R @ s.local_rotmats[:, 0])
         trans_cam = (R @ s.root_trans[..., None])[..., 0] + t
@@ -97,7 +102,7 @@ class _Problem:
         return geman_mcclure_2d(uv, self.keypoints, self.kp_scale, self.cfg.gm_sigma_px, z)
 
     def sds(self, joints: Tensor) -> Tensor:
-        return self.prior.sds_loss(joints, self.fps, self.generator)
+        return self.prior.sds_loss(joints, self.fps, self.generator, self.sds_progress)
 
     def contact(self, joints: Tensor) -> dict[str, Tensor]:
         return foot_contact_terms(joints[:, list(FOOT_JOINTS)], self.contacts, self.rest[list(FOOT_JOINTS), 1],
@@ -139,11 +144,15 @@ def _camera_frame_targets(start: FitStart) -> dict[str, Tensor]:
     return {"theta_cam": theta, "x_cam": (R @ start.x_init.float()[..., None])[..., 0] + t}
 
 
+SDS_STAGES = ("single", "guidance", "finetune")
+
+
 class _Runner:
     """Runs the stages, records curves and timings, reports progress, honours cancel."""
 
-    def __init__(self, p: _Problem, total: int, on_progress, should_cancel) -> None:
+    def __init__(self, p: _Problem, total: int, on_progress, should_cancel, sds_total: int = 0) -> None:
         self.p, self.total, self.done = p, max(total, 1), 0
+        self.sds_total, self.sds_done = sds_total, 0
         self.on_progress, self.should_cancel = on_progress, should_cancel
         self.stages: list[dict] = []
 
@@ -157,6 +166,9 @@ class _Runner:
         for i in range(steps):
             if self.should_cancel is not None and self.should_cancel():
                 raise CancelledError(f"cancelled during {name}, step {i} of {steps}")
+            if name in SDS_STAGES:
+                self.p.sds_progress = self.sds_done / max(self.sds_total - 1, 1)
+                self.sds_done += 1
             values = {k: float(v) for k, v in step_fn().items()}
             if i == 0:
                 first = values
@@ -246,17 +258,18 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
     warm, guide, tune = (0 if cfg.skip_warmup else it.warmup), it.guidance, (0 if cfg.skip_finetune else it.finetune)
     if cfg.single_stage:
         total = it.warmup + it.guidance + it.finetune
-        runner = _Runner(p, total, on_progress, should_cancel)
+        runner = _Runner(p, total, on_progress, should_cancel, sds_total=total)
         runner.run("single", total, lambda: _step(all_opt, _human_terms(p, True, True, use_sds), weights))
     else:
-        runner = _Runner(p, warm + 2 * guide + tune, on_progress, should_cancel)
+        runner = _Runner(p, warm + 2 * guide + tune, on_progress, should_cancel, sds_total=guide + tune)
 
         def warmup_step() -> dict[str, Tensor]:
             s = p.motion()
             return _step(human_opt, p.warmup(s), weights)
 
         def guidance_step() -> dict[str, Tensor]:
-            out = _step(human_opt, _human_terms(p, False, False, use_sds, cfg.foot_lock_in_guidance), weights)
+            out = _step(human_opt, _human_terms(p, False, cfg.anchor_in_guidance, use_sds, cfg.foot_lock_in_guidance),
+                        weights)
             with torch.no_grad():
                 _, joints, G = p.sample()
             cam = _step(camera_opt, {"kp2d": p.loss_2d(joints, G), "cam_reg": p.camera.regularizer()}, weights)

@@ -21,6 +21,7 @@ from diffopt_core.prior.features import joints_to_features, resample_to_fps
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "prior.pt"
 WEIGHTINGS = ("constant", "sigma")
+SCHEDULES = ("uniform", "anneal")
 
 
 @dataclass(frozen=True)
@@ -40,12 +41,20 @@ class SDSConfig:
     """Windows (each with its own t and noise) per loss evaluation."""
     ddim_steps: int = 1
     """Denoiser calls for the x0 target: 1 = one-step SDS; n > 1 = n-step DDIM from x_t down to t = 0 (COIN)."""
+    schedule: str = "uniform"
+    """'uniform': t uniform in [t_min, t_max] at every step; 'anneal': t uniform in a band of `anneal_band` steps
+    whose centre falls linearly from t_max to t_min as the caller's `progress` goes from 0 to 1 (coarse structure
+    first, detail last, as in DreamTime and HiFA)."""
+    anneal_band: int = 100
 
     def __post_init__(self) -> None:
         if not 0 <= self.t_min <= self.t_max <= 999:
             raise ConfigError(f"need 0 <= t_min <= t_max <= 999, got t_min={self.t_min}, t_max={self.t_max}")
         if self.weighting not in WEIGHTINGS:
             raise ConfigError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+        if self.schedule not in SCHEDULES or self.anneal_band < 0:
+            raise ConfigError(f"schedule must be one of {SCHEDULES} and anneal_band >= 0, got {self.schedule!r}, "
+                              f"{self.anneal_band}")
         if (self.window is not None and self.window < 2) or self.windows_per_step < 1 or self.ddim_steps < 1:
             raise ConfigError("window must be >= 2, windows_per_step >= 1 and ddim_steps >= 1")
 
@@ -75,8 +84,19 @@ class DiffusionPrior:
         mean, std = self.model.mean.to(feats), self.model.std.to(feats)
         return (feats - mean) / std
 
-    def sds_loss(self, joints_world: Tensor, fps: float, generator: torch.Generator) -> Tensor:
-        """Scalar SDS loss; see the module docstring. Randomness comes only from `generator` (a CPU generator)."""
+    def timestep_range(self, progress: float | None) -> tuple[int, int]:
+        """The [lo, hi] that t is drawn from at `progress` (0..1 through the optimisation; None: not known)."""
+        cfg = self.config
+        if cfg.schedule == "uniform" or progress is None:
+            return cfg.t_min, cfg.t_max
+        centre = cfg.t_max - (cfg.t_max - cfg.t_min) * min(max(progress, 0.0), 1.0)
+        lo = max(cfg.t_min, round(centre - cfg.anneal_band / 2))
+        return lo, min(cfg.t_max, max(lo, round(centre + cfg.anneal_band / 2)))
+
+    def sds_loss(self, joints_world: Tensor, fps: float, generator: torch.Generator,
+                 progress: float | None = None) -> Tensor:
+        """Scalar SDS loss; see the module docstring. Randomness comes only from `generator` (a CPU generator).
+        `progress` (0..1) places the timestep band under the 'anneal' schedule."""
         cfg = self.config
         x = self.normalised_features(joints_world, fps)
         n = x.shape[0]
@@ -84,7 +104,8 @@ class DiffusionPrior:
         L = min(window, self.model.denoiser.config.max_frames, n)
         K = cfg.windows_per_step
         starts = torch.randint(0, n - L + 1, (K,), generator=generator)
-        t = torch.randint(cfg.t_min, cfg.t_max + 1, (K,), generator=generator)
+        t_lo, t_hi = self.timestep_range(progress)
+        t = torch.randint(t_lo, t_hi + 1, (K,), generator=generator)
         noise = torch.randn((K, L, x.shape[1]), generator=generator)
         idx = starts[:, None] + torch.arange(L)[None]
         batch = x[idx.to(x.device)]  # (K, L, 137)
