@@ -11,14 +11,15 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
-from diffopt_core.jobspec import (EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, INPUT_KINDS, MAX_FPS, PRESETS, RIGS,
-                                  PipelineOptions)
+from diffopt_core.jobspec import (EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, INPUT_KINDS, MAX_FPS, PRESETS, PRIORS,
+                                  RIGS, PipelineOptions)
 
 SPEC = PipelineOptions()
 """The job spec's defaults."""
 Preset = Literal[PRESETS]  # type: ignore[valid-type]  # a tuple subscript: one Literal of its items
 Export = Literal[EXPORTS]  # type: ignore[valid-type]
 FootLock = Literal[FOOT_LOCK_MODES]  # type: ignore[valid-type]
+Prior = Literal[PRIORS]  # type: ignore[valid-type]
 Rig = Literal[RIGS]  # type: ignore[valid-type]
 InputKind = Literal[INPUT_KINDS]  # type: ignore[valid-type]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
@@ -28,7 +29,7 @@ JOB_EXAMPLE = {
     "eta_s": 81.3, "frames": 180, "queue_position": None, "attempts": 1,
     "options": {"body_model": SPEC.body_model, "preset": SPEC.preset, "fps": None, "trim_start_s": None,
                 "trim_end_s": None, "exports": list(SPEC.exports), "foot_lock": SPEC.foot_lock,
-                "rig": SPEC.rig, "height_m": None},
+                "prior": SPEC.prior, "rig": SPEC.rig, "height_m": None},
     "input": {"kind": "video", "name": "walk.mp4", "size": 1359598, "sha256": "9b" * 32,
               "info": {"frames": 178, "fps": 23.976, "width": 960, "height": 540, "rotation": 0}},
     "error": None, "created_at": "2026-12-16T17:00:00Z", "started_at": "2026-12-16T17:00:02Z",
@@ -59,6 +60,9 @@ class JobOptions(BaseModel):
     names it otherwise)."""
     foot_lock: FootLock = SPEC.foot_lock
     """Foot contacts from the body odometer in the fit (recorded in report.json)."""
+    prior: Prior = SPEC.prior
+    """Motion prior of the fit, by its training data: `bandai-cmu` (non-commercial use) or `cmu` (permissive), where
+    the server has it installed (a 422 lists what is)."""
     rig: Rig = SPEC.rig
     """Skeleton of the GLB, BVH and FBX: bone names, hierarchy and rest pose (docs/exports.md; in report.json)."""
     height_m: float | None = Field(None, ge=HEIGHT_RANGE_M[0], le=HEIGHT_RANGE_M[1])

@@ -27,6 +27,18 @@ DEFAULT_EXPORTS = tuple(e for e in EXPORTS if e not in EXPORT_TOOLS)
 """What a run writes unless asked otherwise: every export that needs no external program."""
 FOOT_LOCK_MODES = ("off", "auto", "strict")
 """Foot contacts from the body odometer in the fit (`FitConfig.foot_lock`)."""
+PRIORS = ("bandai-cmu", "cmu")
+"""Motion priors, by the data they were trained on (`diffopt_core/prior/MODEL_CARD.md`): "bandai-cmu" (the default;
+Bandai-Namco's part is CC BY-NC 4.0, so its output is for non-commercial use) and "cmu" (CMU's data only: any use,
+not for resale)."""
+PRIOR_FILES = {"bandai-cmu": "prior.pt", "cmu": "prior_cmu.pt"}
+"""Checkpoint file of each prior in `PRIOR_DIR`."""
+PRIOR_DIR = Path(__file__).resolve().parent / "prior" / "checkpoints"
+ODOMETER_FILES = {"bandai-cmu": "odometer.pt", "cmu": "odometer_cmu.pt"}
+"""The body odometer trained on the same data as each prior, in `ODOMETER_DIR`: a job's `prior` chooses both, so that
+a `cmu` run uses no weights learned from Bandai-Namco data."""
+ODOMETER_DIR = Path(__file__).resolve().parent / "odometer" / "checkpoints"
+DEFAULT_PRIOR = "bandai-cmu"
 RIGS = ("canonical", "mixamo", "ue5", "unity-humanoid")
 """Skeletons the GLB, BVH and FBX exports can be written on (`io.rigs`, docs/exports.md); canonical first."""
 DEFAULT_RIG = "canonical"
@@ -62,6 +74,8 @@ class PipelineOptions:
     """Artifacts to write (`EXPORTS`); motion.npz is always written."""
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Foot contacts in the fit: one of `FOOT_LOCK_MODES`."""
+    prior: str = DEFAULT_PRIOR
+    """Motion prior of the fit's SDS term: one of `PRIORS` that is installed (`installed_priors`)."""
     rig: str = DEFAULT_RIG
     """Skeleton of the GLB, BVH and FBX exports: one of `RIGS`."""
     height_m: float | None = None
@@ -84,8 +98,8 @@ class PipelineOptions:
 
     def validate(self) -> None:
         """Raise ConfigError for a name or value outside the spec."""
-        for name, value, allowed in (("preset", self.preset, PRESETS), ("foot_lock", self.foot_lock,
-                                                                         FOOT_LOCK_MODES), ("rig", self.rig, RIGS)):
+        for name, value, allowed in (("preset", self.preset, PRESETS), ("foot_lock", self.foot_lock, FOOT_LOCK_MODES),
+                                     ("rig", self.rig, RIGS), ("prior", self.prior, PRIORS)):
             if value not in allowed:
                 raise ConfigError(f"unknown {name} {value!r}; choose one of {list(allowed)}")
         unknown = sorted(set(self.exports) - set(EXPORTS))
@@ -94,6 +108,31 @@ class PipelineOptions:
         if self.fps is not None and not 0 < self.fps <= MAX_FPS:
             raise ConfigError(f"fps override {self.fps} is outside (0, {MAX_FPS:g}]")
         check_height(self.height_m)
+
+
+def prior_path(name: str) -> Path:
+    """Where the checkpoint of the prior `name` (one of `PRIORS`) is installed."""
+    return PRIOR_DIR / PRIOR_FILES[name]
+
+
+def odometer_path(name: str) -> Path:
+    """Where the body odometer trained on the data of the prior `name` is installed."""
+    return ODOMETER_DIR / ODOMETER_FILES[name]
+
+
+def installed_priors() -> tuple[str, ...]:
+    """The `PRIORS` whose prior and odometer checkpoints are both on this machine, in `PRIORS` order."""
+    return tuple(name for name in PRIORS if prior_path(name).is_file() and odometer_path(name).is_file())
+
+
+def check_prior(name: str) -> None:
+    """ConfigError unless `name` is one of `PRIORS` and installed; the message lists what is."""
+    if name not in PRIORS:
+        raise ConfigError(f"unknown prior {name!r}; choose one of {list(PRIORS)}")
+    if name not in installed_priors():
+        missing = [str(p) for p in (prior_path(name), odometer_path(name)) if not p.is_file()]
+        raise ConfigError(f"prior {name!r} is not installed ({', '.join(missing)} missing); "
+                          f"installed: {list(installed_priors())}")
 
 
 def check_height(height_m: float | None) -> None:

@@ -199,10 +199,13 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     from diffopt_core.body.model import body_for
     from diffopt_core.fit import fit, fit_preset
     from diffopt_core.io.motion import save_motion
-    from diffopt_core.prior import SDSConfig, load_default_prior
+    from diffopt_core.odometer import load_named_odometer
+    from diffopt_core.prior import SDSConfig, load_named_prior
 
     options.validate()
     body = body_for(options.body_model, body_dir)  # before any work: an uninstalled body fails fast
+    prior = load_named_prior(options.prior, SDSConfig())  # and so does an uninstalled prior
+    odometer = load_named_odometer(options.prior)
     if "fbx" in options.exports:  # and so does a missing Blender
         from diffopt_core.io.fbx import find_blender
         find_blender()
@@ -220,7 +223,6 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     kept = [] if tracked is None else _keep_track(out_dir, tracked)
     track_summary = None if tracked is None else tracked.summary()
     subject = subject_summary(bundle, body, tracked)
-    prior = load_default_prior(SDSConfig())
     run = export_configs(RunConfig(options=options, track=track, sds=None if prior is None else prior.config,
                                    fit=fit_preset(options.preset, **{"foot_lock": options.foot_lock,
                                                                      **options.fit_overrides})))
@@ -228,7 +230,7 @@ def run_pipeline(input_path: Path, out_dir: Path, options: PipelineOptions = Pip
     result = fit(bundle, run.fit, prior=prior,
                  on_progress=lambda p: report(PipelineProgress(f"fit:{p.stage}", p.fraction, p.step, p.total,
                                                                frames)),
-                 should_cancel=cancel, body=body)
+                 should_cancel=cancel, body=body, odometer=odometer)
     motion = result.motion
     if on_report is not None:
         on_report(result.report)

@@ -11,8 +11,9 @@ import argparse
 from pathlib import Path
 
 from diffopt_core.body.canonical import BODY_MODEL_NAME
-from diffopt_core.jobspec import (DEFAULT_EXPORTS, DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_RIG, DEFAULT_THREADS,
-                                  EXPORTS, FOOT_LOCK_MODES, PRESETS, RIGS, PipelineOptions, parse_exports)
+from diffopt_core.jobspec import (DEFAULT_EXPORTS, DEFAULT_FOOT_LOCK, DEFAULT_PRESET, DEFAULT_PRIOR, DEFAULT_RIG,
+                                  DEFAULT_THREADS, EXPORTS, FOOT_LOCK_MODES, PRESETS, PRIORS, RIGS, PipelineOptions,
+                                  parse_exports)
 from diffopt_core.video.cli import add_video_options
 
 
@@ -29,6 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                    f"{','.join(DEFAULT_EXPORTS)}; fbx needs blender on PATH)")
     r.add_argument("--foot-lock", default=DEFAULT_FOOT_LOCK, choices=FOOT_LOCK_MODES,
                    help=f"foot contacts from the body odometer in the fit (default {DEFAULT_FOOT_LOCK})")
+    r.add_argument("--prior", default=DEFAULT_PRIOR, choices=PRIORS,
+                   help=f"motion prior of the fit (default {DEFAULT_PRIOR}, non-commercial data; cmu: permissive; "
+                        "diffopt_core/prior/MODEL_CARD.md)")
     r.add_argument("--rig", default=DEFAULT_RIG, choices=RIGS,
                    help=f"skeleton of the GLB, BVH and FBX: bone names, hierarchy, rest pose (default {DEFAULT_RIG}; "
                         "docs/exports.md)")
@@ -41,7 +45,7 @@ def run_options(args: argparse.Namespace) -> PipelineOptions:
     """The job spec of a `diffopt run` command line."""
     return PipelineOptions(preset=args.preset, fps=args.fps, trim_start_s=args.start, trim_end_s=args.end,
                            exports=parse_exports(args.exports), body_model=args.body, foot_lock=args.foot_lock,
-                           rig=args.rig, height_m=args.height_m)
+                           prior=args.prior, rig=args.rig, height_m=args.height_m)
 
 
 def _run(args: argparse.Namespace) -> int:

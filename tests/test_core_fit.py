@@ -130,6 +130,7 @@ def test_progress_reports_every_stage_and_cancel_stops(noisy_scene):
 def test_prior_off_is_said_never_pretended(noisy_scene):
     result = fit(noisy_scene.bundle, quick(iters={"warmup": 2, "guidance": 2, "finetune": 2}))
     assert result.report["prior"] == {"used": False, "name": None}
+    assert result.report["odometer"] == "diffopt-odometer-bandai+cmu"  # the shipped one, named by its data
     assert any("motion prior OFF" in w for w in result.report["warnings"])
     assert result.motion.prior_used is False
 

@@ -72,6 +72,9 @@ def test_held_out_check():
     with pytest.raises(ConfigError, match="training set"):
         check_clips(["a", "c"], ["a"], False)
     assert check_clips(["c"], ["a"], True) == ["clip seen by the prior in training: c"]
+    assert check_clips(["bandai/x", "cmu/held"], ["cmu/held"], False, ["cmu"]) == []  # a CMU-only prior
+    with pytest.raises(ConfigError, match="cmu/seen"):
+        check_clips(["bandai/x", "cmu/seen"], ["cmu/held"], False, ["cmu"])
 
 
 def test_bad_config_is_refused():

@@ -48,10 +48,12 @@ def test_every_layer_lists_the_spec_names() -> None:
             (jobspec.PRESETS, api_enum("preset"), form["preset"]["enum"], choices_of(subcommand("run"), "preset")),
             (jobspec.FOOT_LOCK_MODES, api_enum("foot_lock"), form["foot_lock"]["enum"],
              choices_of(subcommand("run"), "foot_lock")),
-            (jobspec.RIGS, api_enum("rig"), form["rig"]["enum"], choices_of(subcommand("run"), "rig"))):
+            (jobspec.RIGS, api_enum("rig"), form["rig"]["enum"], choices_of(subcommand("run"), "rig")),
+            (jobspec.PRIORS, api_enum("prior"), form["prior"]["enum"], choices_of(subcommand("run"), "prior"))):
         assert api == tuple(form_enum) == cli == names
     assert choices_of(subcommand("fit"), "preset") == tuple(PRESET_ITERS) == jobspec.PRESETS
     assert choices_of(subcommand("fit"), "foot_lock") == jobspec.FOOT_LOCK_MODES
+    assert choices_of(subcommand("fit"), "prior") == jobspec.PRIORS
     assert api_enum("exports") == jobspec.EXPORTS
     assert choices_of(subcommand("export"), "rig") == jobspec.RIGS
 

@@ -44,6 +44,24 @@ def test_shipped_checkpoint_is_small_and_documented(prior: DiffusionPrior) -> No
     assert (DEFAULT_CHECKPOINT.parent.parent / "MODEL_CARD.md").is_file()
 
 
+def test_a_prior_is_chosen_by_name_and_an_uninstalled_one_is_refused_by_name(tmp_path: Path) -> None:
+    from unittest import mock
+
+    import diffopt_core.jobspec as jobspec
+    from diffopt_core.errors import ConfigError
+    from diffopt_core.prior import load_named_prior
+
+    assert "bandai-cmu" in jobspec.installed_priors()
+    assert load_named_prior("bandai-cmu").model.meta["groups"] == ["bandai", "cmu"]
+    with pytest.raises(ConfigError, match="unknown prior 'humanml3d'"):
+        load_named_prior("humanml3d")
+    with mock.patch.object(jobspec, "PRIOR_DIR", tmp_path):  # nothing installed
+        assert jobspec.installed_priors() == ()
+        assert load_named_prior("bandai-cmu") is None  # the default may be absent: the fit runs without it, saying so
+        with pytest.raises(ConfigError, match="prior 'cmu' is not installed"):
+            load_named_prior("cmu")
+
+
 def test_trained_denoiser_beats_untrained_on_a_held_out_clip(prior: DiffusionPrior, clip: torch.Tensor) -> None:
     m = prior.model
     x = m.normalise(joints_to_features(clip))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -75,7 +76,7 @@ def test_create_bundle_job_and_read_it_back(api: Api) -> None:
     assert second["queue_position"] == 1 and second["options"]["trim_end_s"] == 0.5
     assert second["options"]["foot_lock"] == "off" and second["options"]["height_m"] == 1.64
     assert job["options"]["height_m"] is None
-    assert job["options"]["rig"] == "canonical"
+    assert job["options"]["rig"] == "canonical" and job["options"]["prior"] == "bandai-cmu"
     third = api.post(bundle_bytes(frames=16), rig="mixamo").json()
     assert third["options"]["rig"] == "mixamo"
     got = api.client.get(f"/v1/jobs/{job['id']}", headers=api.h()).json()
@@ -157,8 +158,8 @@ def test_a_revoked_key_is_refused_once_its_cache_entry_expires(tmp_path: Path, s
 
 
 @pytest.mark.parametrize("case", ["not_a_video", "truncated_moov_missing", "truncated_faststart", "empty",
-                                  "wrong_shapes", "unknown_option", "bad_option_value", "unknown_body_model",
-                                  "no_file"])
+                                  "wrong_shapes", "unknown_option", "bad_option_value", "uninstalled_prior",
+                                  "unknown_body_model", "no_file"])
 def test_bad_inputs_get_the_right_status_and_leave_nothing(api: Api, shared_data: Path, case: str) -> None:
     follow = (shared_data / "videos" / "runner_pan.mp4").read_bytes()  # index ('moov') at the end
     faststart = (shared_data / "videos" / "walker_follow.mp4").read_bytes()  # index first
@@ -183,8 +184,15 @@ def test_bad_inputs_get_the_right_status_and_leave_nothing(api: Api, shared_data
         assert_problem(api.post(bundle_bytes(), trim_start_s="3", trim_end_s="1"), 422, "trim_end_s")
         assert_problem(api.post(bundle_bytes(), foot_lock="always"), 422, "foot_lock")
         assert_problem(api.post(bundle_bytes(), rig="maya"), 422, "rig")
+        assert_problem(api.post(bundle_bytes(), prior="humanml3d"), 422, "prior")
         for height in ("0.3", "2.6", "tall"):  # the subject's height: metres within jobspec.HEIGHT_RANGE_M
             assert_problem(api.post(bundle_bytes(), height_m=height), 422, "height_m")
+    elif case == "uninstalled_prior":  # a known prior whose checkpoint this server lacks
+        import diffopt_core.jobspec as jobspec
+
+        empty = jobspec.PRIOR_DIR.parent / "no-such-checkpoints"
+        with mock.patch.object(jobspec, "PRIOR_DIR", empty):
+            assert_problem(api.post(bundle_bytes(), prior="cmu"), 422, "prior 'cmu' is not installed")
     elif case == "unknown_body_model":  # only bodies the operator installed (settings.body_models) are accepted
         assert_problem(api.post(bundle_bytes(), body_model="smpl-neutral"), 422, "'smpl-neutral' is not installed",
                        "anny-canonical-22")

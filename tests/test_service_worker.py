@@ -126,6 +126,7 @@ def test_upload_poll_download_npz(stack: tuple, walk_bundle: bytes) -> None:
     assert options["fit_overrides"] == TINY  # the worker's configuration reached the fit
     assert options["foot_lock"] == "strict" and report["fit"]["foot_lock"] == "strict"  # so did the job's
     assert report["config"]["fit"]["foot_lock"] == "strict" and report["config"]["glb"] is not None
+    assert options["prior"] == "bandai-cmu"  # the default prior, by name
     assert client.get(arts["motion.glb"]["url"], headers=h).content[:4] == b"glTF"
     assert client.get(arts["motion.npz"]["url"], headers=h | {"If-None-Match": r.headers["etag"]}).status_code == 304
     part = client.get(arts["motion.npz"]["url"], headers=h | {"Range": "bytes=10-99"})

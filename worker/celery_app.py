@@ -48,7 +48,8 @@ def _preload(**_: object) -> None:
     import diffopt_core.pipeline  # noqa: F401
     from diffopt_core.body.model import body_for
     from diffopt_core.errors import DiffoptError
-    from diffopt_core.prior import load_default_prior
+    from diffopt_core.jobspec import installed_priors
+    from diffopt_core.prior import load_named_prior
     from diffopt_core.runtime import threads
 
     with threads(1):  # no torch thread pool may exist in a process that forks
@@ -57,7 +58,8 @@ def _preload(**_: object) -> None:
                 body_for(name, get_settings().body_dir)
             except DiffoptError as exc:  # jobs asking for it fail with this message; the worker still serves
                 log.error("body model %r is configured but not usable: %s", name, exc)
-        load_default_prior()
+        for name in installed_priors():
+            load_named_prior(name)
 
 
 @signals.worker_init.connect

@@ -22,7 +22,7 @@ from app.settings import ApiSettings
 from app.uploads import ReceivedUpload, receive_upload
 from app.validation import validate_bundle, validate_video
 from diffopt_core.body.canonical import BODY_NAME_PATTERN
-from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, MAX_FPS, PRESETS, RIGS, kind_of_head
+from diffopt_core.jobspec import EXPORTS, FOOT_LOCK_MODES, HEIGHT_RANGE_M, MAX_FPS, PRESETS, PRIORS, RIGS, kind_of_head
 from service.db.models import JOB_STATUSES, ApiKey, IdempotencyRecord, Job, utcnow
 from service.db.session import get_engine
 from service.queue import send_job
@@ -59,6 +59,9 @@ UPLOAD_BODY = {
                             "example": "npz,glb,bvh"},
                 "foot_lock": {"type": "string", "enum": list(FOOT_LOCK_MODES), "default": SPEC.foot_lock,
                               "description": "foot contacts from the body odometer in the fit"},
+                "prior": {"type": "string", "enum": list(PRIORS), "default": SPEC.prior,
+                          "description": "motion prior, by its training data: bandai-cmu (non-commercial use) or "
+                                         "cmu (permissive), where the server has it installed"},
                 "rig": {"type": "string", "enum": list(RIGS), "default": SPEC.rig,
                         "description": "skeleton of the GLB, BVH and FBX: bone names, hierarchy, rest pose "
                                        "(docs/exports.md)"},
@@ -107,6 +110,7 @@ async def create_job(request: Request, owner: Owner, session: DB) -> JSONRespons
         options = admission.parse_options(upload.fields)
         callback_url = admission.parse_callback(upload.fields, settings)
         admission.check_body_model(options.body_model, settings)
+        admission.check_prior(options.prior)
         admission.check_export_tools(options.exports, settings)
         admission.check_not_empty(upload.size, upload.path is not None)
         kind = kind_of_head(upload.head)

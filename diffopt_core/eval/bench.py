@@ -144,13 +144,15 @@ def fit_config_for(method: str, cfg: BenchConfig, seed: int) -> FitConfig:
 def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior | None,
                   log: Callable[[str], None] = lambda s: None,
                   on_record: Callable[[BenchResult], None] | None = None,
-                  done: list[RunRecord] | None = None) -> BenchResult:
+                  done: list[RunRecord] | None = None, odometer=None) -> BenchResult:  # noqa: ANN001 (BodyOdometer)
     """Run every method on every clip segment and seed; a method that fails is recorded, not fatal.
 
     `on_record` is called with the partial result after every run (e.g. to save progress). Records in `done` (an
-    earlier, interrupted run of the same configuration) are kept and not run again.
+    earlier, interrupted run of the same configuration) are kept and not run again. `odometer` (default: the
+    shipped one) serves `init-body` and the fits.
     """
     cfg.check()
+    odometer = odometer or load_default_odometer()
     scn_cfg = scenario_preset(cfg.preset)
     body = load_body()
     result = BenchResult(config=cfg, records=[r for r in done or [] if r.error is None])
@@ -171,10 +173,9 @@ def run_benchmark(clips: list[MocapClip], cfg: BenchConfig, prior: MotionPrior |
                 try:
                     fc = fit_config_for(method, cfg, seed)
                     if METHODS[method] is None:
-                        odometer = load_default_odometer() if method == "init-body" else None
-                        motion = initial_motion(scn.bundle, fc, odometer=odometer)
+                        motion = initial_motion(scn.bundle, fc, odometer=odometer if method == "init-body" else None)
                     else:
-                        motion = fit(scn.bundle, fc, prior).motion
+                        motion = fit(scn.bundle, fc, prior, odometer=odometer).motion
                     rec.prior_used = bool(motion.prior_used)
                     rec.metrics = score_motion(motion, scn, body, gt_v, cfg.with_vertices)
                 except DiffoptError as exc:

@@ -25,6 +25,7 @@ from diffopt_core.eval.inputs import FIGURES, measure_inputs
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import PRESETS, scenario_preset
 from diffopt_core.eval.tables import load_result, per_clip_table, summary_table, write_json
+from diffopt_core.jobspec import DEFAULT_PRIOR, PRIORS
 from diffopt_core.runtime import set_threads
 
 
@@ -34,11 +35,21 @@ def held_out_names(prior: object | None) -> list[str] | None:
     return None if model is None else list(getattr(model, "held_out", []))
 
 
-def check_clips(names: list[str], held: list[str] | None, allow_seen: bool) -> list[str]:
-    """Warnings for the JSON; raises ConfigError for a clip the prior was trained on unless allowed."""
+def prior_groups(prior: object | None) -> list[str] | None:
+    """The data groups the prior trained on (the first folder of a clip's name: bandai, cmu), None if unknown."""
+    model = getattr(prior, "model", None)
+    groups = None if model is None else getattr(model, "meta", {}).get("groups")
+    return None if not groups else list(groups)
+
+
+def check_clips(names: list[str], held: list[str] | None, allow_seen: bool,
+                groups: list[str] | None = None) -> list[str]:
+    """Warnings for the JSON; raises ConfigError for a clip the prior was trained on unless allowed. A clip is seen
+    when it is not held out and, where the prior's `groups` are known, of one of them (a CMU-only prior never saw
+    a Bandai clip)."""
     if held is None:
         return ["no trained prior is installed: every clip is unseen, and diffopt runs without the SDS term"]
-    seen = [n for n in names if n not in set(held)]
+    seen = [n for n in names if n not in set(held) and (groups is None or n.split("/")[0] in groups)]
     if seen and not allow_seen:
         raise ConfigError(f"{len(seen)} clip(s) are in the prior's training set ({', '.join(seen[:3])}"
                           f"{', ...' if len(seen) > 3 else ''}); benchmark on held-out clips or pass "
@@ -93,7 +104,8 @@ def _overrides(text: str) -> dict:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from diffopt_core.prior import load_default_prior, load_prior
+    from diffopt_core.odometer import load_named_odometer
+    from diffopt_core.prior import load_named_prior, load_prior
 
     set_threads(args.threads)
     cfg = BenchConfig(preset=args.preset, seeds=tuple(args.seeds), protocol=args.protocol,
@@ -102,8 +114,9 @@ def _bench(args: argparse.Namespace) -> int:
                       with_vertices=not args.no_vertices, fit_overrides=_overrides(args.overrides))
     cfg.check()
     clips = [load_mocap_clip(p) for p in args.clips]
-    prior = load_prior(args.prior) if args.prior else load_default_prior()
-    warnings = check_clips([c.name for c in clips], held_out_names(prior), args.allow_seen_clips)
+    prior = load_named_prior(args.prior) if args.prior in PRIORS else load_prior(args.prior)
+    odometer = load_named_odometer(args.prior if args.prior in PRIORS else DEFAULT_PRIOR)
+    warnings = check_clips([c.name for c in clips], held_out_names(prior), args.allow_seen_clips, prior_groups(prior))
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -126,7 +139,7 @@ def _bench(args: argparse.Namespace) -> int:
         t0 -= float(earlier_meta.get("wall_s", 0.0))
         print(f"resuming: {len(done)} run(s) already in {args.json}", file=sys.stderr)
     result = run_benchmark(clips, cfg, prior, log=lambda s: print(s, file=sys.stderr, flush=True), on_record=save,
-                           done=done)
+                           done=done, odometer=odometer)
     wall = time.perf_counter() - t0
     print(f"\n## {args.protocol}, preset {args.preset}, seeds {' '.join(map(str, args.seeds))}, prior "
           f"{getattr(prior, 'name', None) or 'none'}: MPJPE / G-MPJPE (mm)\n")
@@ -199,7 +212,8 @@ def _render_bench(args: argparse.Namespace) -> int:
     clips = [load_mocap_clip(p) for p in args.clips]
     prior = load_default_prior() if any(m not in ("init", "init-body") for m in cfg.methods) else None
     if prior is not None:
-        for w in check_clips([c.name for c in clips], held_out_names(prior), args.allow_seen_clips):
+        names = [c.name for c in clips]
+        for w in check_clips(names, held_out_names(prior), args.allow_seen_clips, prior_groups(prior)):
             print(f"warning: {w}", file=sys.stderr)
     meta = {"command": "diffopt " + " ".join(sys.argv[1:]), "software_version": __version__,
             "machine": f"{machine()}, {args.threads} torch thread(s)", "git_commit": git_commit(),
@@ -229,7 +243,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--iters", nargs=3, type=int, metavar=("WARMUP", "GUIDANCE", "FINETUNE"), default=None)
     b.add_argument("--threads", type=int, default=1, help="torch threads (default 1; the machine is shared)")
     b.add_argument("--no-vertices", action="store_true", help="skip MPVPE / G-MPVPE (skinning)")
-    b.add_argument("--prior", default=None, metavar="CKPT", help="prior checkpoint (default: the shipped one)")
+    b.add_argument("--prior", default=DEFAULT_PRIOR, metavar="NAME|CKPT",
+                   help=f"a shipped prior ({', '.join(PRIORS)}; default {DEFAULT_PRIOR}) or a checkpoint file")
     b.add_argument("--allow-seen-clips", action="store_true", help="allow clips the prior was trained on")
     b.add_argument("--overrides", default="{}", metavar="JSON",
                    help="nested FitConfig overrides for every optimising method (a fit variant), e.g. "

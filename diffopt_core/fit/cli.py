@@ -10,7 +10,8 @@ import tomllib
 from pathlib import Path
 
 from diffopt_core.errors import ConfigError
-from diffopt_core.jobspec import DEFAULT_PRESET, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS, PipelineOptions
+from diffopt_core.jobspec import (DEFAULT_PRESET, DEFAULT_PRIOR, DEFAULT_THREADS, FOOT_LOCK_MODES, PRESETS, PRIORS,
+                                  PipelineOptions)
 
 
 def _load_config_file(path: Path) -> dict:
@@ -48,7 +49,8 @@ def run_fit(args: argparse.Namespace) -> int:
     from diffopt_core.io.bundle import load_bundle
     from diffopt_core.io.motion import save_motion
     from diffopt_core.pipeline import RunConfig, subject_summary, write_report
-    from diffopt_core.prior import SDSConfig, load_default_prior
+    from diffopt_core.odometer import load_named_odometer
+    from diffopt_core.prior import SDSConfig, load_named_prior
     from diffopt_core.runtime import set_threads
 
     set_threads(args.threads)
@@ -56,10 +58,10 @@ def run_fit(args: argparse.Namespace) -> int:
     body = body_for(args.body, body_dir_from_env())
     data = config_data(args)
     cfg = config_from_dict(data)
-    prior = load_default_prior(SDSConfig()) if cfg.use_prior else None
+    prior = load_named_prior(args.prior, SDSConfig()) if cfg.use_prior else None
     overrides = {k: v for k, v in data.items() if k not in ("preset", "foot_lock")}
     options = PipelineOptions(preset=data["preset"], body_model=body.name, exports=("npz", "report"),
-                              foot_lock=cfg.foot_lock, fit_overrides=overrides)
+                              foot_lock=cfg.foot_lock, prior=args.prior, fit_overrides=overrides)
     run = RunConfig(options=options, fit=cfg, sds=None if prior is None else prior.config)
     args.out.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=1000, unit="", bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
@@ -70,7 +72,7 @@ def run_fit(args: argparse.Namespace) -> int:
         bar.n = int(1000 * p.fraction)
         bar.refresh()
 
-    result = fit(bundle, cfg, prior, on_progress=on_progress, body=body)
+    result = fit(bundle, cfg, prior, on_progress=on_progress, body=body, odometer=load_named_odometer(args.prior))
     bar.close()
     save_motion(result.motion, args.out / "motion.npz")
     write_report(args.out, run, result.report, subject=subject_summary(bundle, body))
@@ -93,6 +95,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--iters", type=int, nargs=3, metavar=("WARMUP", "GUIDANCE", "FINETUNE"))
     p.add_argument("--seed", type=int)
     p.add_argument("--no-prior", action="store_true", help="switch the diffusion prior's SDS term off")
+    p.add_argument("--prior", default=DEFAULT_PRIOR, choices=PRIORS,
+                   help=f"motion prior (default {DEFAULT_PRIOR}, non-commercial data; cmu: permissive)")
     p.add_argument("--foot-lock", default=None, choices=FOOT_LOCK_MODES,
                    help="foot contacts from the body odometer in stages 2-3 (default auto)")
     p.add_argument("--body", default=None, metavar="NAME|PATH",

@@ -5,7 +5,7 @@ the heading frame, root height and yaw rate (WHAM / GVHMR in spirit, trained her
 world-oriented joints at any frame rate. MODEL_CARD.md says how the checkpoint was made.
 """
 
-from diffopt_core.odometer.model import (BodyOdometer, OdometerOutput, load_default_odometer, load_odometer,
-                                          save_odometer)
+from diffopt_core.odometer.model import (BodyOdometer, OdometerOutput, load_default_odometer, load_named_odometer,
+                                          load_odometer, save_odometer)
 
-__all__ = ["BodyOdometer", "OdometerOutput", "load_default_odometer", "load_odometer", "save_odometer"]
+__all__ = ["BodyOdometer", "OdometerOutput", "load_default_odometer", "load_named_odometer", "load_odometer", "save_odometer"]

@@ -15,12 +15,13 @@ import torch
 from torch import Tensor, nn
 
 from diffopt_core.io.checkpoint import load_blob, save_blob
+from diffopt_core.jobspec import DEFAULT_PRIOR, check_prior, odometer_path
 from diffopt_core.odometer.features import (INPUT_DIM, ODOMETER_FPS, SL_CONTACT, SL_HEIGHT, SL_VEL, SL_YAW,
                                             TARGET_DIM, local_inputs)
 from diffopt_core.prior.features import heading_vectors, resample_to_fps, rotate_from_heading
 
 FORMAT = "diffopt-odometer-1"
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "odometer.pt"
+DEFAULT_CHECKPOINT = odometer_path(DEFAULT_PRIOR)
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,11 @@ class BodyOdometer:
     out_std: Tensor
     meta: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def name(self) -> str:
+        """What report.json calls it: by the data it was trained on (`meta["groups"]`)."""
+        return "diffopt-odometer-" + ("+".join(self.meta.get("groups", [])) or "unknown-data")
+
     def raw(self, inputs: Tensor) -> Tensor:
         """(B, T, 126) unnormalised inputs -> (B, T, 8): contact logits, then targets in physical units."""
         y = self.net((inputs - self.in_mean) / self.in_std)
@@ -142,12 +148,21 @@ def load_odometer(path: str | Path) -> BodyOdometer:
                         blob["out_std"].float(), dict(blob.get("meta", {})))
 
 
-_DEFAULT: BodyOdometer | None = None
+_LOADED: dict[Path, BodyOdometer] = {}
 
 
 def load_default_odometer() -> BodyOdometer | None:
     """The shipped odometer (cached), or None when the checkpoint is not installed."""
-    global _DEFAULT
-    if _DEFAULT is None and DEFAULT_CHECKPOINT.is_file():
-        _DEFAULT = load_odometer(DEFAULT_CHECKPOINT)
-    return _DEFAULT
+    return load_named_odometer(DEFAULT_PRIOR)
+
+
+def load_named_odometer(name: str) -> BodyOdometer | None:
+    """The odometer trained on the data of the prior `name` (`jobspec.ODOMETER_FILES`; cached). The default may be
+    absent (None: the fit starts from the camera and says so); any other name must be installed (ConfigError)."""
+    if name == DEFAULT_PRIOR and not odometer_path(name).is_file():
+        return None
+    check_prior(name)
+    path = odometer_path(name)
+    if path not in _LOADED:
+        _LOADED[path] = load_odometer(path)
+    return _LOADED[path]

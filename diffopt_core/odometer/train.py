@@ -115,6 +115,8 @@ def train(archive: str | Path, out: str | Path, cfg: TrainConfig, resume: str | 
         rng.bit_generator.state = state["rng"]
         step, elapsed, history = state["step"], state["elapsed"], state["history"]
     model = BodyOdometer(net, in_mean, in_std, out_mean, out_std)
+    with np.load(archive) as data:  # the licence groups of the training data, for the model's name
+        groups = sorted({str(g) for g in data["clip_groups"]})
     total = cfg.steps
     t0 = time.perf_counter() - elapsed
 
@@ -128,6 +130,7 @@ def train(archive: str | Path, out: str | Path, cfg: TrainConfig, resume: str | 
                     "elapsed": time.perf_counter() - t0, "history": history}, out / "state.pt")
         cpu = BodyOdometer(OdometerNet(net.config), in_mean.cpu(), in_std.cpu(), out_mean.cpu(), out_std.cpu(),
                            meta={"command": command, "config": asdict(cfg), "steps": step, "history": history,
+                                 "groups": groups,
                                  "held_out": held, "train_frames": int(len(train_a.inputs)),
                                  "seconds": history[-1]["seconds"]})
         cpu.net.load_state_dict({k: v.cpu() for k, v in net.state_dict().items()})

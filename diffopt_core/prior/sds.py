@@ -16,10 +16,11 @@ import torch
 from torch import Tensor
 
 from diffopt_core.errors import ConfigError
+from diffopt_core.jobspec import DEFAULT_PRIOR, check_prior, prior_path
 from diffopt_core.prior.checkpoint import PriorModel, load_checkpoint
 from diffopt_core.prior.features import joints_to_features, resample_to_fps
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "prior.pt"
+DEFAULT_CHECKPOINT = prior_path(DEFAULT_PRIOR)
 WEIGHTINGS = ("constant", "sigma")
 SCHEDULES = ("uniform", "anneal")
 
@@ -134,7 +135,14 @@ def load_prior(path: str | Path, config: SDSConfig | None = None) -> DiffusionPr
 
 
 def load_default_prior(config: SDSConfig | None = None) -> DiffusionPrior | None:
-    """The shipped checkpoint (diffopt_core/prior/checkpoints/prior.pt), or None when it is absent."""
-    if not DEFAULT_CHECKPOINT.is_file():
+    """The shipped default checkpoint (diffopt_core/prior/checkpoints/prior.pt), or None when it is absent."""
+    return load_named_prior(DEFAULT_PRIOR, config)
+
+
+def load_named_prior(name: str, config: SDSConfig | None = None) -> DiffusionPrior | None:
+    """The shipped prior `name` (`jobspec.PRIORS`). The default may be absent (None: the fit runs without it and
+    says so); any other name must be installed (ConfigError naming what is)."""
+    if name == DEFAULT_PRIOR and not prior_path(name).is_file():
         return None
-    return load_prior(DEFAULT_CHECKPOINT, config)
+    check_prior(name)
+    return load_prior(prior_path(name), config)
