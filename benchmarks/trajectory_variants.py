@@ -98,8 +98,6 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-sds-ddim-4": ("fit", {"sds": {"ddim_steps": 4}}),
     "fit-sds-0.3": ("fit", {"weights": {"sds": 0.3}}),
     "fit-no-finetune": ("fit", {"skip_finetune": True}),
-    "fit-no-finetune-anchor-in-guidance": ("fit", {"skip_finetune": True, "anchor_in_guidance": True}),
-    "fit-anchor-in-guidance": ("fit", {"anchor_in_guidance": True}),
 }
 METRICS = (("glamr", "g_mpjpe"), ("emdb2", "w_mpjpe100"), ("local", "pa_mpjpe"), ("emdb2", "foot_sliding"),
            ("plausibility", "foot_skating"), ("plausibility", "reprojection_px"))

@@ -101,9 +101,6 @@ class FitConfig:
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Contact terms in stages 2-3 (needs the odometer's contacts), one of `jobspec.FOOT_LOCK_MODES`: off, auto
     (weights as configured) or strict."""
-    anchor_in_guidance: bool = False
-    """Also hold the root orientation and translation to the start in stage 2's human step (the paper's stage 2
-    has only L_Diff and the pose anchor there; measured in docs/fit.md, "Stage 3 and the SDS stage alone")."""
     foot_lock_in_guidance: bool = False
     """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
     docs/fit.md, "Foot lock")."""

@@ -268,8 +268,7 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
             return _step(human_opt, p.warmup(s), weights)
 
         def guidance_step() -> dict[str, Tensor]:
-            out = _step(human_opt, _human_terms(p, False, cfg.anchor_in_guidance, use_sds, cfg.foot_lock_in_guidance),
-                        weights)
+            out = _step(human_opt, _human_terms(p, False, False, use_sds, cfg.foot_lock_in_guidance), weights)
             with torch.no_grad():
                 _, joints, G = p.sample()
             cam = _step(camera_opt, {"kp2d": p.loss_2d(joints, G), "cam_reg": p.camera.regularizer()}, weights)
