@@ -191,6 +191,13 @@ def test_cli_fit_writes_motion_and_report(tmp_path, noisy_scene):
     assert m.num_frames == 60 and m.local_rotmats.shape == (60, 22, 3, 3)
     report = json.loads((out / "report.json").read_text())
     assert [s["stage"] for s in report["fit"]["stages"]] == ["warmup", "guidance", "finetune"]
+    permissive = subprocess.run([sys.executable, "-m", "diffopt_core.cli", "fit", str(bundle_path), "--out",
+                                 str(tmp_path / "cmu"), "--config", str(cfg), "--prior", "cmu", "--quiet"],
+                                capture_output=True, text=True)
+    assert permissive.returncode == 0, permissive.stderr
+    assert "prior ON (diffopt-mdm-pos137-cmu)" in permissive.stdout
+    report = json.loads((tmp_path / "cmu" / "report.json").read_text())
+    assert report["config"]["options"]["prior"] == "cmu" and report["fit"]["odometer"] == "diffopt-odometer-cmu"
 
 
 @pytest.mark.slow

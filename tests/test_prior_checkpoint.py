@@ -44,6 +44,36 @@ def test_shipped_checkpoint_is_small_and_documented(prior: DiffusionPrior) -> No
     assert (DEFAULT_CHECKPOINT.parent.parent / "MODEL_CARD.md").is_file()
 
 
+def test_the_permissive_models_learned_nothing_from_bandai(shared_data: Path) -> None:
+    """`--prior cmu`: the prior and the odometer trained on CMU data alone, so that their output is free of the
+    Bandai-Namco data's non-commercial licence; both are small, say what they are, and run."""
+    import diffopt_core.jobspec as jobspec
+    from diffopt_core.odometer import load_named_odometer
+    from diffopt_core.odometer.evaluate import contact_f1
+    from diffopt_core.odometer.features import targets
+    from diffopt_core.prior import load_named_prior
+
+    assert "cmu" in jobspec.installed_priors()
+    prior, odometer = load_named_prior("cmu"), load_named_odometer("cmu")
+    meta = prior.model.meta
+    assert meta["groups"] == ["cmu"] and all(lic.startswith("CMU") for lic in meta["licences"])
+    assert meta["final"] and "--groups cmu" in meta["command"] and prior.name == "diffopt-mdm-pos137-cmu"
+    assert odometer.meta["groups"] == ["cmu"] and odometer.name == "diffopt-odometer-cmu"
+    for path in (jobspec.prior_path("cmu"), jobspec.odometer_path("cmu")):
+        assert path.stat().st_size < 10 * 2**20
+    assert prior.model.held_out and all(n.startswith("cmu/") for n in prior.model.held_out)
+    from diffopt_core.eval.clips import load_mocap_clip
+    from diffopt_core.eval.ground_truth import build_ground_truth
+
+    held = "cmu/iclone_bvh/006_11.bvh"
+    assert held in prior.model.held_out and held in odometer.meta["held_out"]
+    walk = build_ground_truth(load_mocap_clip(shared_data / "mocap" / held), 30.0)
+    joints = torch.as_tensor(walk.joints_world, dtype=torch.float32)
+    out = odometer.predict(joints, 30.0)
+    truth = targets(joints, 30.0).numpy()
+    assert contact_f1(out.contact.numpy(), truth[:, :4]) > 0.85
+
+
 def test_a_prior_is_chosen_by_name_and_an_uninstalled_one_is_refused_by_name(tmp_path: Path) -> None:
     from unittest import mock
 
