@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session
 from app.problems import Conflict, IdempotencyMismatch, InvalidInput, TooManyJobs, Unprocessable
 from app.schemas import JobOptions
 from app.settings import ApiSettings
-from diffopt_core.jobspec import DEFAULT_PRIOR, EXPORT_TOOLS, installed_priors
+from diffopt_core.jobspec import EXPORT_TOOLS, installed_priors, prior_usable
 from service.db.models import ApiKey, IdempotencyRecord, Job, utcnow
 from service.webhooks import CallbackRefused, allowed_entry
 
@@ -39,11 +39,10 @@ def check_body_model(name: str, settings: ApiSettings) -> None:
 
 
 def check_prior(name: str) -> None:
-    """422 unless this server has the prior's checkpoints (`jobspec.installed_priors`); the default may be absent
-    (the fit then runs without it and its report says so)."""
-    installed = installed_priors()
-    if name != DEFAULT_PRIOR and name not in installed:
-        raise Unprocessable(f"prior {name!r} is not installed on this server; available: {', '.join(installed)}",
+    """422 unless this server may run the prior (`jobspec.prior_usable`)."""
+    if not prior_usable(name):
+        raise Unprocessable(f"prior {name!r} is not installed on this server; available: "
+                            f"{', '.join(installed_priors())}",
                             errors=[{"loc": ["body", "prior"], "msg": "prior not installed"}])
 
 

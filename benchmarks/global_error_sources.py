@@ -18,7 +18,7 @@ from unittest import mock
 
 import numpy as np
 
-from trajectory_variants import MOCAP, VALIDATION_CLIPS, VARIANTS
+from trajectory_variants import MOCAP, VALIDATION_CLIPS, VARIANTS, variant_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -30,7 +30,7 @@ from diffopt_core.eval.scenario import make_scenario  # noqa: E402
 from diffopt_core.eval.scenario_config import scenario_preset  # noqa: E402
 from diffopt_core.fit import fit, fit_preset, initial_motion, start  # noqa: E402
 from diffopt_core.odometer import load_default_odometer  # noqa: E402
-from diffopt_core.prior import SDSConfig, load_default_prior  # noqa: E402
+from diffopt_core.prior import load_default_prior  # noqa: E402
 from diffopt_core.runtime import set_threads  # noqa: E402
 
 YAW_GRID = np.radians(np.arange(-180.0, 180.0, 0.5))
@@ -63,9 +63,7 @@ def main() -> int:
         for seed in args.seeds:
             scn = make_scenario(seg.clip, cfg, seed, seg.start, seg.length, body)
             for variant in args.variants:
-                kind, overrides = VARIANTS[variant]
-                overrides = dict(overrides)
-                sds = SDSConfig(**overrides.pop("sds", {}))
+                kind, overrides, sds = variant_settings(variant)
                 if args.true_scale:
                     overrides = {**overrides, "path": {**overrides.get("path", {}), "scale": "stance-foot"}}
                 fc = fit_preset("default", seed=seed, **overrides)

@@ -99,6 +99,15 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-sds-0.3": ("fit", {"weights": {"sds": 0.3}}),
     "fit-no-finetune": ("fit", {"skip_finetune": True}),
 }
+
+
+def variant_settings(name: str) -> tuple[str, dict, SDSConfig]:
+    """A variant's kind ("init" or "fit"), its FitConfig overrides (a fresh dict) and its prior's SDSConfig."""
+    kind, overrides = VARIANTS[name]
+    overrides = dict(overrides)
+    return kind, overrides, SDSConfig(**overrides.pop("sds", {}))
+
+
 METRICS = (("glamr", "g_mpjpe"), ("emdb2", "w_mpjpe100"), ("local", "pa_mpjpe"), ("emdb2", "foot_sliding"),
            ("plausibility", "foot_skating"), ("plausibility", "reprojection_px"))
 
@@ -138,9 +147,7 @@ def main() -> int:
             scn = make_scenario(seg.clip, cfg, seed, seg.start, seg.length, body)
             bundle = pan_camera(scn.bundle) if args.camera == "pan" else scn.bundle
             for variant in args.variants:
-                kind, overrides = VARIANTS[variant]
-                overrides = dict(overrides)
-                sds = SDSConfig(**overrides.pop("sds", {}))
+                kind, overrides, sds = variant_settings(variant)
                 fc = fit_preset(args.preset, seed=seed, **overrides)
                 t0 = time.perf_counter()
                 if kind == "init":

@@ -27,12 +27,12 @@ DEFAULT_EXPORTS = tuple(e for e in EXPORTS if e not in EXPORT_TOOLS)
 """What a run writes unless asked otherwise: every export that needs no external program."""
 FOOT_LOCK_MODES = ("off", "auto", "strict")
 """Foot contacts from the body odometer in the fit (`FitConfig.foot_lock`)."""
-PRIORS = ("bandai-cmu", "cmu")
+PRIOR_FILES = {"bandai-cmu": "prior.pt", "cmu": "prior_cmu.pt"}
+"""Checkpoint file of each prior in `PRIOR_DIR`."""
+PRIORS = tuple(PRIOR_FILES)
 """Motion priors, by the data they were trained on (`diffopt_core/prior/MODEL_CARD.md`): "bandai-cmu" (the default;
 Bandai-Namco's part is CC BY-NC 4.0, so its output is for non-commercial use) and "cmu" (CMU's data only: any use,
 not for resale)."""
-PRIOR_FILES = {"bandai-cmu": "prior.pt", "cmu": "prior_cmu.pt"}
-"""Checkpoint file of each prior in `PRIOR_DIR`."""
 PRIOR_DIR = Path(__file__).resolve().parent / "prior" / "checkpoints"
 ODOMETER_FILES = {"bandai-cmu": "odometer.pt", "cmu": "odometer_cmu.pt"}
 """The body odometer trained on the same data as each prior, in `ODOMETER_DIR`: a job's `prior` chooses both, so that
@@ -125,11 +125,18 @@ def installed_priors() -> tuple[str, ...]:
     return tuple(name for name in PRIORS if prior_path(name).is_file() and odometer_path(name).is_file())
 
 
+def prior_usable(name: str) -> bool:
+    """Whether a run may ask for the prior `name`: an installed one, or the default, which may be absent (the fit
+    then runs without a prior and its report says so)."""
+    return name == DEFAULT_PRIOR or name in installed_priors()
+
+
 def check_prior(name: str) -> None:
-    """ConfigError unless `name` is one of `PRIORS` and installed; the message lists what is."""
+    """ConfigError unless `name` is one of `PRIORS` and usable (`prior_usable`); the message lists what is
+    installed."""
     if name not in PRIORS:
         raise ConfigError(f"unknown prior {name!r}; choose one of {list(PRIORS)}")
-    if name not in installed_priors():
+    if not prior_usable(name):
         missing = [str(p) for p in (prior_path(name), odometer_path(name)) if not p.is_file()]
         raise ConfigError(f"prior {name!r} is not installed ({', '.join(missing)} missing); "
                           f"installed: {list(installed_priors())}")

@@ -49,7 +49,8 @@ def check_clips(names: list[str], held: list[str] | None, allow_seen: bool,
     a Bandai clip)."""
     if held is None:
         return ["no trained prior is installed: every clip is unseen, and diffopt runs without the SDS term"]
-    seen = [n for n in names if n not in set(held) and (groups is None or n.split("/")[0] in groups)]
+    held_set = set(held)
+    seen = [n for n in names if n not in held_set and (groups is None or n.split("/")[0] in groups)]
     if seen and not allow_seen:
         raise ConfigError(f"{len(seen)} clip(s) are in the prior's training set ({', '.join(seen[:3])}"
                           f"{', ...' if len(seen) > 3 else ''}); benchmark on held-out clips or pass "

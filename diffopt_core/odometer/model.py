@@ -159,10 +159,10 @@ def load_default_odometer() -> BodyOdometer | None:
 def load_named_odometer(name: str) -> BodyOdometer | None:
     """The odometer trained on the data of the prior `name` (`jobspec.ODOMETER_FILES`; cached). The default may be
     absent (None: the fit starts from the camera and says so); any other name must be installed (ConfigError)."""
-    if name == DEFAULT_PRIOR and not odometer_path(name).is_file():
-        return None
     check_prior(name)
     path = odometer_path(name)
+    if not path.is_file():
+        return None
     if path not in _LOADED:
         _LOADED[path] = load_odometer(path)
     return _LOADED[path]

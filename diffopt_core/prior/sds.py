@@ -142,7 +142,6 @@ def load_default_prior(config: SDSConfig | None = None) -> DiffusionPrior | None
 def load_named_prior(name: str, config: SDSConfig | None = None) -> DiffusionPrior | None:
     """The shipped prior `name` (`jobspec.PRIORS`). The default may be absent (None: the fit runs without it and
     says so); any other name must be installed (ConfigError naming what is)."""
-    if name == DEFAULT_PRIOR and not prior_path(name).is_file():
-        return None
     check_prior(name)
-    return load_prior(prior_path(name), config)
+    path = prior_path(name)
+    return load_prior(path, config) if path.is_file() else None
