@@ -268,6 +268,7 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
     w = np.minimum(w, checked)
     notes: list[str] = []
     s_body = body_scale(rel_M, C_M, v, w, fps, cfg) if cfg.scale != "stance-foot" else None
+    s, source = (stance_scale, base_source) if s_body is None else (s_body, "body")
     if cfg.scale == "auto" and s_body is not None:
         body_speed = mean_speed(np.cumsum(v / fps, axis=0), fps, cfg.scale_window_s)
         stance_speed = mean_speed(rel_M + stance_scale * C_M, fps, cfg.scale_window_s)
@@ -275,16 +276,17 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
             notes.append(f"under the {base_source} SLAM scale ({stance_scale:.3g}) the person would move at "
                          f"{stance_speed:.2f} m/s while the body says {body_speed:.2f} m/s: the scale comes from the "
                          f"body instead ({s_body:.3g})")
+        elif base_source == "stance-foot" and body_speed < cfg.blend_max_speed_ms:
+            s, source = float(np.sqrt(stance_scale * s_body)), "stance-foot+body"
         else:
-            s_body = None
-    s = stance_scale if s_body is None else s_body
+            s, source = stance_scale, base_source
     yaw = travel_heading_offset(rel_M + s * C_M, v, w, fps, cfg) if cfg.heading_from_travel else 0.0
     v = v @ to_np(yaw_rotmat(torch.tensor(yaw, dtype=torch.float64))).T
     path = fuse_path(rel_M + s * C_M, v, w, fps, cfg)
     cam = camera_from_person(path, rel_M, s * C_M, w, fps, cfg)
     back = lambda x: (M.T @ torch.from_numpy(x)[..., None])[..., 0]  # noqa: E731
     untrusted = float((w < 0.5).mean())
-    info: dict = {"scale_source": base_source if s_body is None else "body",
+    info: dict = {"scale_source": source,
                   "path_source": "body" if untrusted > 0.99 else "fused", "cam_trust": torch.from_numpy(w),
                   "heading_offset": yaw, "warnings": notes}
     inconsistent = float((checked < 0.5).mean())
