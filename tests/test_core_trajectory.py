@@ -18,7 +18,7 @@ from diffopt_core.eval.protocols import g_mpjpe
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
-from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path, travel_heading_offset
+from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path, pan_trust, travel_heading_offset
 from diffopt_core.fit.start import prepare_start
 from diffopt_core.odometer import load_default_odometer
 from diffopt_core.odometer.evaluate import contact_f1
@@ -102,6 +102,22 @@ def test_a_static_camera_cannot_explain_a_walk_and_the_path_follows_the_body():
     # A camera that does follow the walk is consistent and anchors the path.
     C_follow = np.stack((np.zeros(T), np.zeros(T), 1.3 * np.arange(T) / fps), axis=1)
     assert consistency_trust(rel, C_follow, v, fps, cfg).min() == 1.0
+
+
+def test_an_untrusted_still_camera_is_a_pan_only_when_the_person_moves_as_the_body_says():
+    fps, T = 30.0, 90
+    v = np.tile([0.0, 0.0, 1.3], (T, 1))  # the body walks 1.3 m/s along +Z
+    C = np.zeros((T, 3))  # the odometry fitted a rotation only: the centre stands still, its translation untrusted
+    untrusted = np.zeros(T)
+    cfg = BodyPathConfig()
+    walk = np.stack((np.zeros(T), np.zeros(T), 4.0 + 1.3 * np.arange(T) / fps), axis=1)
+    tripod = pan_trust(C, untrusted, consistency_trust(walk, C, v, fps, cfg), cfg)
+    assert tripod.min() == 1.0  # the person walks away from a camera that turns after them: a pan, keep the centre
+    in_place = np.tile([0.0, 0.0, 4.0], (T, 1))
+    follow = pan_trust(C, untrusted, consistency_trust(in_place, C, v, fps, cfg), cfg)
+    assert follow.max() == 0.0  # the person stays in frame while the legs walk: a follow shot read as a pan
+    C_moving = np.stack((np.zeros(T), np.zeros(T), 1.3 * np.arange(T) / fps), axis=1)
+    assert pan_trust(C_moving, untrusted, np.ones(T), cfg).max() == 0.0  # a moving, untrusted centre stays untrusted
 
 
 @pytest.mark.slow
@@ -189,9 +205,9 @@ def test_the_start_takes_a_yaw_bias_of_the_regressor_out_of_the_path(follow_scen
         m = initial_motion(biased, fit_preset("fast", path=dataclasses.asdict(path_cfg)), body, odometer=odometer)
         return g_mpjpe(m.joints_world, gt, m.local_rotmats[:, 0], gR)
 
-    uncorrected = error(BodyPathConfig(heading_from_travel=False))
-    assert error(BodyPathConfig(heading_gain=1.0)) < 0.7 * uncorrected  # the whole measured angle
-    assert error(BodyPathConfig()) < 0.8 * uncorrected  # the default applies 0.7 of it
+    uncorrected = error(BodyPathConfig())  # off by default (docs/fit.md, "Heading from travel")
+    assert error(BodyPathConfig(heading_from_travel=True, heading_gain=1.0)) < 0.7 * uncorrected  # the whole angle
+    assert error(BodyPathConfig(heading_from_travel=True)) < 0.8 * uncorrected  # 0.7 of it
 
 
 def test_at_a_walking_pace_the_start_meets_the_body_halfway_on_the_slam_scale(follow_scene, odometer):

@@ -12,9 +12,9 @@ camera centre (R^T p_cam, metric, from the perspective solve), `C` (T, 3), the S
    does not jitter with the per-frame depth), and where the camera is not trusted the body's velocity alone makes
    the path. Tridiagonal, solved per axis in O(T).
 3. Camera from the person where its translation is not trusted: C = x - rel (smoothed), blended by trust.
-4. Heading from travel (`travel_heading_offset`): the regressor's root yaw carries a bias of several degrees that
-   the 2D keypoints barely see (a yaw moves points in depth), yet it turns the whole path when the motion is
-   expressed in the body's own frame. Where the trusted camera says which way the person travels and the body
+4. Heading from travel (`travel_heading_offset`; off by default): the regressor's root yaw carries a bias of
+   several degrees that the 2D keypoints barely see (a yaw moves points in depth), yet it turns the whole path when
+   the motion is expressed in the body's own frame. Where the trusted camera says which way the person travels and the body
    says which way that is in its heading frame, the angle between the two is the yaw error.
 """
 
@@ -51,8 +51,13 @@ class BodyPathConfig:
     check_residual: float = 0.7
     """...and a span is inconsistent when even the best positive scale leaves this share of the body's
     displacement unexplained."""
-    heading_from_travel: bool = True
-    """Correct the root yaw by the angle between the camera-based and the body's direction of travel."""
+    still_camera_m: float = 1e-3
+    """A camera centre that moves less than this per frame (SLAM units) stands still: where its translation is
+    not trusted (the odometry fitted a rotation only), a tripod pan is taken if the person's motion agrees."""
+    heading_from_travel: bool = False
+    """Correct the root yaw by the angle between the camera-based and the body's direction of travel. Off: on the
+    held-out benchmark it cost 5.9% G-MPJPE, and on rendered video the odometer reads MediaPipe-based poses as
+    travelling 8-13 degrees sideways, so the correction turned good paths (`docs/fit.md`, "Heading from travel")."""
     heading_min_travel_m: float = 1.0
     """The yaw is corrected only when the trusted 1 s displacements, taken together, cover this much ground."""
     heading_min_agreement: float = 0.7
@@ -120,6 +125,23 @@ def consistency_trust(rel: np.ndarray, C: np.ndarray, v: np.ndarray, fps: float,
     for i in np.flatnonzero(moving & (resid > cfg.check_residual)):
         trust[i:i + k + 1] = 0.0
     return trust
+
+
+def pan_trust(C: np.ndarray, trust: np.ndarray, checked: np.ndarray, cfg: BodyPathConfig) -> np.ndarray:
+    """(T,) the camera translation's trust once a still, untrusted camera is read as a tripod pan.
+
+    Visual odometry fits a rotation only both when the camera turns on a tripod (its centre is right: it does not
+    move) and when a follow shot has too little parallax (its centre is wrong). `consistency_trust` tells the two
+    apart: on a pan the person moves relative to the camera as the body says it travels. So where the centre
+    stands still and was not trusted, the consistency check's verdict is the trust; elsewhere the lower of the two.
+    """
+    step = np.linalg.norm(np.diff(C, axis=0), axis=1)
+    still = np.zeros(len(C), dtype=bool)
+    if len(C) > 1:
+        moving = step >= cfg.still_camera_m
+        still = ~(np.concatenate((moving, [False])) | np.concatenate(([False], moving)))
+    low = still & (trust < 0.5)
+    return np.where(low, checked, np.minimum(trust, checked))
 
 
 def mean_speed(path: np.ndarray, fps: float, window_s: float) -> float:

@@ -29,7 +29,7 @@ from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
 from diffopt_core.body.ik import rotation_between
 from diffopt_core.body.model import CanonicalBody
 from diffopt_core.fit.body_path import (BodyPathConfig, body_scale, camera_from_person, consistency_trust, fuse_path,
-                                        mean_speed, travel_heading_offset)
+                                        mean_speed, pan_trust, travel_heading_offset)
 from diffopt_core.geometry.arrays import fill_gaps
 from diffopt_core.geometry.rotations import heading_angle, yaw_rotmat
 from diffopt_core.io.bundle import TrackBundle
@@ -265,8 +265,13 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
     C_M = to_np((M @ C[..., None])[..., 0])
     v, w = to_np(v_world), to_np(trust)
     checked = consistency_trust(rel_M, C_M, v, fps, cfg) if check else np.ones_like(w)
-    w = np.minimum(w, checked)
+    given = w
+    w = pan_trust(C_M, given, checked, cfg)
     notes: list[str] = []
+    pan = float(((given < 0.5) & (w >= 0.5)).mean())
+    if pan > 0:
+        notes.append(f"the odometry fitted a rotation only on {100 * pan:.0f}% of frames and the person moves there as "
+                     "seen from a camera that stands still (a pan): the camera's centre is kept")
     s_body = body_scale(rel_M, C_M, v, w, fps, cfg) if cfg.scale != "stance-foot" else None
     s, source = (stance_scale, base_source) if s_body is None else (s_body, "body")
     if cfg.scale == "auto" and s_body is not None:
