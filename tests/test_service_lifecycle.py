@@ -80,7 +80,9 @@ def test_a_worker_whose_serve_was_killed_exits_and_a_restart_finds_none(tmp_path
         os.kill(served.proc.pid, signal.SIGKILL)  # no clean-up can run in serve
         served.proc.wait(timeout=10)
         assert wait_gone(procs, 10) == {}, (tmp_path / "serve.log").read_text()[-3000:]
-        assert b"parent process" in (tmp_path / "serve.log").read_bytes()  # the worker saw it and shut down
+        # The worker saw it and shut down cold: the kernel's parent-death signal or the lifeline's poll, whichever
+        # comes first (only the poll logs "the parent process ... is gone"; both end in Celery's cold shutdown).
+        assert b"Cold shutdown" in (tmp_path / "serve.log").read_bytes()
         again = Serve(env_for(tmp_path / "data"), free_port(), workers=1, log=tmp_path / "restart.log")
         try:
             assert len(descendants(again.proc.pid)) >= 2
