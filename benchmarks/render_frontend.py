@@ -27,6 +27,14 @@ from diffopt_core.geometry.arrays import project_points
 from diffopt_core.io.bundle import load_bundle
 
 
+def cached_videos(cache: Path):  # noqa: ANN201 (an iterator of tuples)
+    """(short name, GroundTruth, TrueCamera, TrackBundle) per folder of a render-bench cache with a tracked bundle."""
+    for folder in sorted(p for p in cache.iterdir() if (p / "bundle.npz").is_file()):
+        truth, camera = load_truth(folder / "truth.npz")
+        name = folder.name.rsplit("_", 1)[0].replace("dataset-2_", "").replace("dataset-1_", "")
+        yield name, truth, camera, load_bundle(folder / "bundle.npz")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, default=Path("runs/render_bench"))
@@ -35,9 +43,7 @@ def main() -> None:
     print("| video | detected % | hip px | keypoints px | keypoint bias share | depth ratio | root ° (median) "
           "| root ° (frame 0) | cam rot ° | cam scale |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for folder in sorted(p for p in args.cache.iterdir() if (p / "bundle.npz").is_file()):
-        truth, camera = load_truth(folder / "truth.npz")
-        bundle = load_bundle(folder / "bundle.npz")
+    for name, truth, camera, bundle in cached_videos(args.cache):
         fe = front_end_errors(bundle, truth.joints_world, truth.global_rotmats, camera)
         cam = camera_errors(bundle.cam_R, bundle.cam_t, camera)
         uv, _ = project_points(true_coco_points(truth, body), camera.R, camera.t, camera.intrinsics)
@@ -46,7 +52,6 @@ def main() -> None:
         kp = float(np.median(np.linalg.norm(d, axis=-1)[ok]))
         bias = float(np.median([np.linalg.norm(d[ok[:, j], j].mean(0)) / np.median(np.linalg.norm(d[ok[:, j], j], axis=-1))
                                 for j in range(d.shape[1]) if ok[:, j].sum() > 1]))
-        name = folder.name.rsplit("_", 1)[0].replace("dataset-2_", "").replace("dataset-1_", "")
         print(f"| {name} | {100 * detection_share(bundle):.0f} | "
               f"{pelvis_track_error_px(bundle, truth.joints_world, camera):.1f} | {kp:.1f} | {bias:.2f} | "
               f"{fe['depth_ratio']:.2f} | "

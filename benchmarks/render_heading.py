@@ -21,12 +21,11 @@ import torch
 
 from diffopt_core.body.model import load_body
 from diffopt_core.eval.alignment import heading_from_rotmats
-from diffopt_core.eval.render import load_truth
 from diffopt_core.fit import fit_preset, initial_motion
 from diffopt_core.fit.body_path import BodyPathConfig
 from diffopt_core.fit.start import prepare_start
-from diffopt_core.io.bundle import load_bundle
 from diffopt_core.odometer import load_default_odometer
+from render_frontend import cached_videos
 
 
 def travel_angle_deg(v: np.ndarray) -> float:
@@ -48,16 +47,13 @@ def main() -> None:
     print("| video | odometer travel °, front-end poses | on the true joints | correction ° (if on) "
           "| true travel from first heading ° | recovered, no correction ° |")
     print("|---|---:|---:|---:|---:|---:|")
-    for folder in sorted(p for p in args.cache.iterdir() if (p / "bundle.npz").is_file()):
-        truth, _ = load_truth(folder / "truth.npz")
-        bundle = load_bundle(folder / "bundle.npz")
+    for name, truth, _, bundle in cached_videos(args.cache):
         if bundle.cam_static:
             continue
         on = prepare_start(bundle, body, odometer, dataclasses.replace(BodyPathConfig(), heading_from_travel=True))
         joints = truth.joints_world
         clean = odometer.predict(torch.as_tensor(joints - joints[:, :1], dtype=torch.float32), bundle.fps)
         motion = initial_motion(bundle, fit_preset("default"), body, odometer=odometer)
-        name = folder.name.rsplit("_", 1)[0].replace("dataset-2_", "").replace("dataset-1_", "")
         print(f"| {name} | {travel_angle_deg(on.velocity_heading.numpy()):.1f} | "
               f"{travel_angle_deg(clean.velocity_heading.double().numpy()):.1f} | {on.heading_correction_deg:.1f} | "
               f"{travel_from_first_heading_deg(joints, truth.local_rotmats[:, 0]):.1f} | "
