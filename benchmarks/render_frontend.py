@@ -14,6 +14,7 @@ camera's errors (`render_bench.camera_errors`). Needs no Blender.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,12 +23,13 @@ from diffopt_core.eval.render import load_truth
 from diffopt_core.eval.render_bench import (camera_errors, detection_share, front_end_errors,
                                             pelvis_track_error_px)
 from diffopt_core.body.model import load_body
-from diffopt_core.eval.scenario import true_coco_points
+from diffopt_core.eval.ground_truth import GroundTruth
+from diffopt_core.eval.scenario import TrueCamera, true_coco_points
 from diffopt_core.geometry.arrays import project_points
-from diffopt_core.io.bundle import load_bundle
+from diffopt_core.io.bundle import TrackBundle, load_bundle
 
 
-def cached_videos(cache: Path):  # noqa: ANN201 (an iterator of tuples)
+def cached_videos(cache: Path) -> Iterator[tuple[str, GroundTruth, TrueCamera, TrackBundle]]:
     """(short name, GroundTruth, TrueCamera, TrackBundle) per folder of a render-bench cache with a tracked bundle."""
     for folder in sorted(p for p in cache.iterdir() if (p / "bundle.npz").is_file()):
         truth, camera = load_truth(folder / "truth.npz")

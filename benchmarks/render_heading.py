@@ -13,7 +13,6 @@ protocol aligns. Needs no Blender.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +49,7 @@ def main() -> None:
     for name, truth, _, bundle in cached_videos(args.cache):
         if bundle.cam_static:
             continue
-        on = prepare_start(bundle, body, odometer, dataclasses.replace(BodyPathConfig(), heading_from_travel=True))
+        on = prepare_start(bundle, body, odometer, BodyPathConfig(heading_from_travel=True))
         joints = truth.joints_world
         clean = odometer.predict(torch.as_tensor(joints - joints[:, :1], dtype=torch.float32), bundle.fps)
         motion = initial_motion(bundle, fit_preset("default"), body, odometer=odometer)

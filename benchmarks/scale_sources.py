@@ -69,15 +69,14 @@ def summarise(rows: list[dict]) -> None:
     print("| estimator | scenarios | mean abs log error | median | walks (mean) | runs (mean) |")
     print("|---|---:|---:|---:|---:|---:|")
     run = np.array([r["true_speed"] >= RUN_SPEED_MS for r in rows])
-    for key, name in (("stance_foot", "stance foot"), ("body", "body (odometer)"), ("used", "the start's")):
-        est = np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float)
-        err = np.abs(np.log(est / np.array([r["true"] for r in rows])))
-        has = ~np.isnan(err)
-        print(f"| {name} | {int(has.sum())} | {np.nanmean(err):.3f} | {np.nanmedian(err):.3f} | "
-              f"{np.nanmean(err[~run]):.3f} | {np.nanmean(err[run]):.3f} |")
     truth = np.log([r["true"] for r in rows])
-    stance_log = np.log([r["stance_foot"] for r in rows])
-    body_log = np.array([np.nan if r.get("body") is None else np.log(r["body"]) for r in rows])
+    log_of = {key: np.log(np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float))
+              for key in ("stance_foot", "body", "used")}
+    for key, name in (("stance_foot", "stance foot"), ("body", "body (odometer)"), ("used", "the start's")):
+        err = np.abs(log_of[key] - truth)
+        print(f"| {name} | {int((~np.isnan(err)).sum())} | {np.nanmean(err):.3f} | {np.nanmedian(err):.3f} | "
+              f"{np.nanmean(err[~run]):.3f} | {np.nanmean(err[run]):.3f} |")
+    stance_log, body_log = log_of["stance_foot"], log_of["body"]
     has = ~np.isnan(body_log)
     corr = np.corrcoef((stance_log - truth)[has], (body_log - truth)[has])[0, 1]
     print(f"\ncorrelation of the two log errors: {corr:.2f}")

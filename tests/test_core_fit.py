@@ -21,9 +21,9 @@ from diffopt_core.eval.protocols import g_mpjpe
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import KeypointNoiseConfig, SlamConfig, scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
-from diffopt_core.odometer import load_default_odometer
 from diffopt_core.io.bundle import save_bundle
 from diffopt_core.io.motion import load_motion
+from diffopt_core.odometer import load_default_odometer
 
 WALK = SHARED / "mocap" / "cmu" / "asfamc" / "02" / "02_01.amc.gz"
 ITERS = {"warmup": 60, "guidance": 40, "finetune": 60}

@@ -14,8 +14,8 @@ camera centre (R^T p_cam, metric, from the perspective solve), `C` (T, 3), the S
 3. Camera from the person where its translation is not trusted: C = x - rel (smoothed), blended by trust.
 4. Heading from travel (`travel_heading_offset`; off by default): the regressor's root yaw carries a bias of
    several degrees that the 2D keypoints barely see (a yaw moves points in depth), yet it turns the whole path when
-   the motion is expressed in the body's own frame. Where the trusted camera says which way the person travels and the body
-   says which way that is in its heading frame, the angle between the two is the yaw error.
+   the motion is expressed in the body's own frame. Where the trusted camera says which way the person travels and
+   the body says which way that is in its heading frame, the angle between the two is the yaw error.
 """
 
 from __future__ import annotations
