@@ -79,12 +79,27 @@ def build_arrays(clips: list[Clip], noise: tuple[str | None, ...], mirror: bool,
                   np.asarray(lengths))
 
 
-def sample_windows(a: Arrays, rng: np.random.Generator, batch: int, length: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(batch, length, 126) inputs and (batch, length, 8) targets, each window inside one segment."""
-    counts = np.maximum(a.lengths - length + 1, 0)
-    cum = np.cumsum(counts)
-    k = rng.integers(0, cum[-1], size=batch)
-    seg = np.searchsorted(cum, k, side="right")
-    starts = np.concatenate(([0], np.cumsum(a.lengths)[:-1]))
-    idx = (starts[seg] + k - (cum[seg] - counts[seg]))[:, None] + np.arange(length)[None]
-    return torch.from_numpy(a.inputs[idx]), torch.from_numpy(a.targets[idx])
+def sample_windows(a: Arrays, rng: np.random.Generator, batch: int,
+                   length: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """`batch` windows, each inside one segment, as one or two (inputs, targets) groups of equal-length windows.
+
+    Every frame is equally likely to anchor a window, whatever its segment's length. Windows in segments of at
+    least `length` frames are `length` long; the rest (the archive's runs and dashes are 2-3 s clips) form a second
+    group whose windows are as long as its shortest segment. Requiring `length` frames of every segment, as this
+    did before, left every clip shorter than 4.8 s out of training, and with them every run faster than 2 m/s.
+    """
+    ends = np.cumsum(a.lengths)
+    starts = ends - a.lengths
+    anchor = rng.integers(0, ends[-1], size=batch)
+    seg = np.searchsorted(ends, anchor, side="right")
+    long = a.lengths[seg] >= length
+    groups = []
+    for pick in (long, ~long):
+        if not pick.any():
+            continue
+        span = length if pick is long else int(a.lengths[seg[pick]].min())
+        s, n = starts[seg[pick]], a.lengths[seg[pick]]
+        lo = np.clip(anchor[pick] - rng.integers(0, span, size=int(pick.sum())), s, s + n - span)
+        idx = lo[:, None] + np.arange(span)[None]
+        groups.append((torch.from_numpy(a.inputs[idx]), torch.from_numpy(a.targets[idx])))
+    return groups

@@ -2,7 +2,8 @@
 
 Contact F1 (probability > 0.5 against the labels, all four foot points pooled), root speed error (mean absolute
 difference of planar speed, m/s), root velocity error (mean vector distance, m/s), heading-rate error (mean
-absolute, deg/s) and root height error (mean absolute, m). The baseline predicts the training set's mean of every
+absolute, deg/s) and root height error (mean absolute, m), and the speed read per band of true speed (the summed
+predicted over the summed true speed of the frames in the band: 1 is unbiased). The baseline predicts the training set's mean of every
 target (a constant velocity, a constant height, no turning) and, for contacts, the training set's majority label.
 """
 
@@ -22,16 +23,24 @@ def contact_f1(prob: np.ndarray, label: np.ndarray) -> float:
     return 2 * tp / max(float(pred.sum() + truth.sum()), 1.0)
 
 
+SPEED_BANDS_MS = ((0.0, 1.0), (1.0, 1.8), (1.8, 2.5), (2.5, np.inf))
+
+
 def scores(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
     """`pred` (N, 8) with contact probabilities in [0:4] and physical units after; `target` alike."""
     speed_p, speed_t = np.linalg.norm(pred[:, 4:6], axis=1), np.linalg.norm(target[:, 4:6], axis=1)
-    return {
+    out = {
         "contact_f1": contact_f1(pred[:, SL_CONTACT], target[:, SL_CONTACT]),
         "root_speed_err_ms": float(np.abs(speed_p - speed_t).mean()),
         "root_velocity_err_ms": float(np.linalg.norm(pred[:, 4:6] - target[:, 4:6], axis=1).mean()),
         "heading_rate_err_degs": float(np.degrees(np.abs(pred[:, 7] - target[:, 7])).mean()),
         "root_height_err_m": float(np.abs(pred[:, 6] - target[:, 6]).mean()),
     }
+    for lo, hi in SPEED_BANDS_MS:
+        sel = (speed_t >= lo) & (speed_t < hi)
+        if sel.any():
+            out[f"speed_read_{lo:g}-{hi:g}_ms"] = float(speed_p[sel].sum() / max(speed_t[sel].sum(), 1e-9))
+    return out
 
 
 @torch.no_grad()

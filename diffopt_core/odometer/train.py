@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 
 from diffopt_core.odometer.data import NOISE_PRESETS, Arrays, build_arrays, sample_windows
-from diffopt_core.odometer.features import SL_CONTACT, TARGET_DIM
+from diffopt_core.odometer.features import SL_CONTACT
 from diffopt_core.odometer.model import BodyOdometer, OdometerConfig, OdometerNet, save_odometer
 from diffopt_core.prior.dataset import load_clips, split_clips
 from diffopt_core.runtime import set_threads
@@ -86,13 +86,22 @@ def _stats(a: Arrays) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     return x.mean(0), x.std(0).clamp_min(1e-3), out_mean, out_std
 
 
+def windows_loss(model: BodyOdometer, groups: list[tuple[Tensor, Tensor]]) -> tuple[Tensor, Tensor]:
+    """`odometer_loss` over the groups of `data.sample_windows`, each group weighted by its windows: a frame in a
+    short window is then weighted up as much as it is sampled less often, so every frame counts alike."""
+    windows = sum(x.shape[0] for x, _ in groups)
+    bce = reg = torch.zeros((), device=groups[0][0].device)
+    for x, y in groups:
+        b, r = odometer_loss(model.net((x - model.in_mean) / model.in_std), y, model.out_mean, model.out_std)
+        w = x.shape[0] / windows
+        bce, reg = bce + w * b, reg + w * r
+    return bce, reg
+
+
 @torch.no_grad()
 def _val_loss(model: BodyOdometer, val: Arrays, device: str) -> dict[str, float]:
-    rng = np.random.default_rng(1234)
-    x, y = sample_windows(val, rng, 256, 96)
-    x, y = x.to(device), y.to(device)
-    pred = model.net((x - model.in_mean) / model.in_std)
-    bce, reg = odometer_loss(pred, y, model.out_mean, model.out_std)
+    groups = [(x.to(device), y.to(device)) for x, y in sample_windows(val, np.random.default_rng(1234), 256, 96)]
+    bce, reg = windows_loss(model, groups)
     return {"val_contact_bce": float(bce), "val_regression": float(reg)}
 
 
@@ -147,10 +156,9 @@ def train(archive: str | Path, out: str | Path, cfg: TrainConfig, resume: str | 
         lr = cfg.lr * 0.5 * (1 + np.cos(np.pi * step / total))
         for g in opt.param_groups:
             g["lr"] = lr
-        x, y = sample_windows(train_a, rng, cfg.batch, cfg.window)
-        x, y = scale_augment(x.to(cfg.device), y.to(cfg.device), rng, cfg.scale_range)
-        pred = net((x - in_mean) / in_std)
-        bce, reg = odometer_loss(pred, y, out_mean, out_std)
+        windows = [scale_augment(x.to(cfg.device), y.to(cfg.device), rng, cfg.scale_range)
+                   for x, y in sample_windows(train_a, rng, cfg.batch, cfg.window)]
+        bce, reg = windows_loss(model, windows)
         loss = bce + reg
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -161,5 +169,4 @@ def train(archive: str | Path, out: str | Path, cfg: TrainConfig, resume: str | 
             checkpoint()
     if not history or history[-1]["step"] != step:
         checkpoint()
-    assert TARGET_DIM == pred.shape[-1]
     return model
