@@ -83,7 +83,7 @@ def summarise(rows: list[dict]) -> None:
     print("\nOther blends, log(s) = w log(body) + (1 - w) log(stance foot) where the odometer reads under the threshold"
           " (mean abs log error):\n\n| threshold (m/s) | w 0.5 | w 0.7 | w 0.85 | w 1 |\n|---|---:|---:|---:|---:|")
     odometer_speed = np.array([r["odometer_speed"] for r in rows])
-    for threshold in (1.2, 1.4, 1.6, 1.8):
+    for threshold in (1.2, 1.4, 1.6, 1.8, 2.5, np.inf):
         cells = []
         for w in (0.5, 0.7, 0.85, 1.0):
             blend = np.where(has & (odometer_speed < threshold), w * np.nan_to_num(body_log) + (1 - w) * stance_log,

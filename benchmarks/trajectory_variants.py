@@ -64,6 +64,7 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "init-body-no-heading": ("init", {"path": {"heading_from_travel": False}}),
     "init-body-heading": ("init", {"path": {"heading_from_travel": True}}),
     "init-body-no-blend": ("init", {"path": {"blend_max_speed_ms": 0.0}}),
+    "init-body-blend-walks": ("init", {"path": {"blend_max_speed_ms": 1.4, "blend_body_weight": 0.5}}),
     "init-body-heading-no-blend": ("init", {"path": {"heading_from_travel": True, "blend_max_speed_ms": 0.0}}),
     "init-body-heading-gain-0.4": ("init", {"path": {"heading_from_travel": True, "heading_gain": 0.4}}),
     "init-body-heading-gain-0.55": ("init", {"path": {"heading_from_travel": True, "heading_gain": 0.55}}),
@@ -93,6 +94,8 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-anchor-scale": ("fit", {"anchor_follows_scale": True}),
     "fit-anchor-scale-camera-reg-10": ("fit", {"anchor_follows_scale": True, "weights": {"camera_reg": 10.0}}),
     "fit-camera-reg-10": ("fit", {"weights": {"camera_reg": 10.0}}),
+    "fit-camera-centre": ("fit", {"camera_bias_on": "centre"}),
+    "fit-blend-walks": ("fit", {"path": {"blend_max_speed_ms": 1.4, "blend_body_weight": 0.5}}),
     "fit-anchor-scale-trans-anchor-0.1": ("fit", {"anchor_follows_scale": True, "weights": {"warmup_trans": 0.1}}),
     "fit-anchor-scale-sds-anneal": ("fit", {"anchor_follows_scale": True, "sds": {"schedule": "anneal"}}),
     # "sds" keys set the prior's SDSConfig (diffopt_core.prior.sds) for that variant, the rest the FitConfig

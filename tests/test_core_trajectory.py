@@ -75,6 +75,48 @@ def test_odometer_finds_the_contacts_and_the_speed_of_a_held_out_walk(follow_sce
         assert abs(speed.mean() - np.linalg.norm(truth[:, 4:6], axis=1).mean()) < 0.2  # m/s, a ~1.1 m/s walk
 
 
+RUN = "bandai/dataset-2/dataset-2_run_feminine_008.bvh.gz"
+
+
+def test_odometer_training_windows_reach_every_clip_however_short():
+    """Clips shorter than the training window are sampled as often as their share of the frames."""
+    from diffopt_core.odometer.data import Arrays, sample_windows
+
+    lengths = np.array([300, 50, 30])
+    frame = np.arange(lengths.sum(), dtype=np.float32)
+    a = Arrays(np.repeat(frame[:, None], 126, 1), np.repeat(frame[:, None], 8, 1), lengths)
+    seen, short_windows, rng = np.zeros(lengths.sum()), 0, np.random.default_rng(0)
+    for _ in range(400):
+        groups = sample_windows(a, rng, 32, 96)
+        for x, y in groups:
+            assert torch.equal(x[..., 0], y[..., 0])  # inputs and targets of the same frames
+            assert (torch.diff(x[..., 0], dim=1) == 1).all()  # consecutive frames...
+            segment = np.searchsorted(np.cumsum(lengths), x[..., 0].numpy(), side="right")
+            assert (segment == segment[:, :1]).all()  # ...of one clip
+            np.add.at(seen, x[..., 0].long().numpy().ravel(), 1)
+            short_windows += len(x) if x.shape[1] < 96 else 0
+    assert (seen > 0).all()
+    assert short_windows / (400 * 32) == pytest.approx(80 / 380, abs=0.02)
+
+
+def test_odometer_reads_a_held_out_run_at_its_speed(shared_data, odometer):
+    """A 3 m/s run of 3.3 s on the fit's body, clean and with emdb-like pose noise. The net shipped before was
+    trained with windows of 96 frames and so never saw a clip shorter than 4.8 s: it read every run near 2 m/s."""
+    from diffopt_core.mocap.proportions import to_target_proportions
+    from diffopt_core.odometer.data import corrupt_joints
+
+    assert is_held_out(RUN, 0.05)
+    clip = load_mocap_clip(shared_data / "mocap" / RUN)
+    rest = load_body().rest_joints().numpy()
+    joints = torch.as_tensor(to_target_proportions(clip.joints, rest), dtype=torch.float32)
+    true_speed = np.linalg.norm(targets(joints, clip.fps)[:, 4:6].numpy(), axis=1).mean()
+    assert true_speed > 2.5
+    noisy = corrupt_joints(joints, "emdb-like", np.random.default_rng(0), clip.fps)
+    for j in (joints, noisy):
+        speed = np.linalg.norm(odometer.predict(j, clip.fps).velocity_heading.numpy(), axis=1).mean()
+        assert speed == pytest.approx(true_speed, rel=0.15)
+
+
 def test_loading_the_shipped_checkpoints_leaves_the_callers_random_generator_alone():
     """The first fit in a worker loads them under its seed: a draw there gave that fit other results than the next
     one with the same seed (0.18 m apart on the fit tests' walk)."""
@@ -210,9 +252,9 @@ def test_the_start_takes_a_yaw_bias_of_the_regressor_out_of_the_path(follow_scen
     assert error(BodyPathConfig(heading_from_travel=True)) < 0.8 * uncorrected  # 0.7 of it
 
 
-def test_at_a_walking_pace_the_start_meets_the_body_halfway_on_the_slam_scale(follow_scene, odometer):
-    """A stance-foot scale 1.5x too long is pulled halfway (geometrically) to the body's own; without the blend it
-    stays where it was."""
+def test_the_start_takes_most_of_the_slam_scale_from_the_body(follow_scene, odometer):
+    """A stance-foot scale 1.5x too long is pulled most of the way (0.85 of it, geometrically) to the body's own;
+    without the blend it stays where it was."""
     true = 1.0 / follow_scene.camera.slam_scale
     body = load_body()
     with mock.patch("diffopt_core.fit.start.stance_foot_scale", lambda *_: 1.5 * true):
@@ -221,4 +263,4 @@ def test_at_a_walking_pace_the_start_meets_the_body_halfway_on_the_slam_scale(fo
     assert alone.slam_scale == pytest.approx(1.5 * true)
     assert alone.scale_source == "stance-foot"
     assert blended.scale_source == "stance-foot+body"
-    assert 1.1 * true < blended.slam_scale < 1.3 * true
+    assert 0.95 * true < blended.slam_scale < 1.12 * true

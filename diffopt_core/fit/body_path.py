@@ -33,11 +33,14 @@ class BodyPathConfig:
     """SLAM scale: "stance-foot" (`fit.start.stance_foot_scale`), "body" (`body_scale`, falling back to the
     stance-foot scale where the trusted camera moves too little) or "auto": the stance-foot scale unless under it
     the person travels at less than `walk_in_place_ratio` of the body's own speed (a walk in place), then the
-    body's; and at a walking pace (`blend_max_speed_ms`) the geometric mean of the two."""
+    body's; otherwise the blend of the two (`blend_body_weight`, `blend_max_speed_ms`)."""
     walk_in_place_ratio: float = 0.5
-    blend_max_speed_ms: float = 1.4
-    """"auto" blends the stance-foot and the body's scale when the body says it moves slower than this (0: never).
-    The odometer reads walks well and saturates near 1.8 m/s on runs (`docs/fit.md`, "SLAM scale from the body")."""
+    blend_body_weight: float = 0.85
+    """"auto" takes log s = w log(body) + (1 - w) log(stance foot): the body's scale is about twice as accurate
+    (`docs/fit.md`, "SLAM scale from the body")."""
+    blend_max_speed_ms: float | None = None
+    """...where the body says it moves slower than this (None: at any speed; 0: never blend). The first odometer
+    saturated near 2 m/s, so the blend was then limited to 1.4 m/s."""
     anchor: float = 0.1
     """lambda: weight of a trusted camera-based position against one frame's body displacement."""
     scale_window_s: float = 1.0
