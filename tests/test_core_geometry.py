@@ -102,3 +102,28 @@ def test_skinning_matches_a_per_influence_reference():
     ref = sum(w[:, k, None] * ((G[:, idx[:, k]] @ (verts - rest_j[idx[:, k]])[..., None])[..., 0] + joints[:, idx[:, k]])
               for k in range(4))
     assert (posed - ref).abs().max() < 1e-9
+
+
+def test_a_camera_rotation_bias_turns_the_camera_about_its_centre_when_the_bias_is_on_the_centre():
+    """The fit's per-frame rotation bias on a camera 20 m from the world origin: on t it swings the centre by about
+    |t| x the angle (0.35 m for a degree); on the centre the camera turns in place."""
+    from diffopt_core.camera.refinement import CameraRefinement
+
+    T = 4
+    R_in = torch.eye(3).repeat(T, 1, 1)
+    centres = torch.tensor([[0.0, 1.5, -20.0 + i] for i in range(T)])
+    t_in = -(R_in @ centres[..., None])[..., 0]
+    K = torch.tensor([[1000.0, 1000.0, 640.0, 360.0]]).repeat(T, 1)
+    angle = torch.deg2rad(torch.tensor(1.0))
+    turned = torch.stack((torch.cos(angle), torch.tensor(0.0), -torch.sin(angle), torch.tensor(0.0),
+                          torch.tensor(1.0), torch.tensor(0.0)))
+    moved = {}
+    for bias_on in ("translation", "centre"):
+        cam = CameraRefinement(R_in, t_in, K, bias_on=bias_on)
+        with torch.no_grad():
+            cam.b_R += turned - rot.rotmat_to_rot6d(torch.eye(3))
+        R, t = cam.rotation(), cam.translation()
+        assert torch.allclose(R[0] @ R[0].T, torch.eye(3), atol=1e-5)
+        moved[bias_on] = float((-(R.transpose(1, 2) @ t[..., None])[..., 0] - centres).norm(dim=-1).max())
+    assert moved["centre"] < 1e-4
+    assert moved["translation"] > 0.3

@@ -3,9 +3,15 @@
 R_cam = orthonormalise(R_in(6D) + b_R), t_cam = t_in * s_t + b_t, f = f_in * s_f. Following method.md, the scales
 s_t and s_f are per sequence (log-parameterised, so always positive) and b_R, b_t per frame; their size and
 roughness are penalised by `regularizer()`. Projection: OpenCV pinhole, +Z forward.
+
+With `bias_on="centre"` the translation bias moves the camera centre instead: t_cam = -R_cam (s_t C_in + b_t),
+C_in = -R_in^T t_in. A rotation bias then turns the camera about its own centre. On t_cam it turns the camera about
+the world origin, which moves the centre by |t_cam| x the angle, unpenalised.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
@@ -15,7 +21,8 @@ from diffopt_core.geometry.rotations import rot6d_to_rotmat, rotmat_to_rot6d
 
 class CameraRefinement(nn.Module):
     def __init__(self, R_in: Tensor, t_in: Tensor, intrinsics: Tensor, init_scale: float = 1.0,
-                 trust: Tensor | None = None, static: bool = False) -> None:
+                 trust: Tensor | None = None, static: bool = False,
+                 bias_on: Literal["translation", "centre"] = "translation") -> None:
         """`trust` (T,) weights the pull of b_t towards zero per frame (where the input translation is not trusted,
         only its roughness is penalised); `static` puts every camera centre at the input centres' mean and keeps it
         there (a tripod, perhaps panning): the rotation and focal length are still refined."""
@@ -30,6 +37,7 @@ class CameraRefinement(nn.Module):
         self.b_t = nn.Parameter(torch.zeros(T, 3))
         self.log_s_f = nn.Parameter(torch.zeros(()))
         self.static = static
+        self.bias_on = bias_on
         centres = -(R_in.transpose(1, 2) @ t_in[..., None])[..., 0].float()
         self.register_buffer("centres_in", centres)
         self.register_buffer("centre_in", centres.mean(0, keepdim=True).expand_as(centres).clone())
@@ -43,6 +51,8 @@ class CameraRefinement(nn.Module):
     def translation(self) -> Tensor:
         if self.static:
             return -(self.rotation() @ self.centre_in[..., None])[..., 0]
+        if self.bias_on == "centre":
+            return -(self.rotation() @ (self.centres_in * torch.exp(self.log_s_t) + self.b_t)[..., None])[..., 0]
         return self.t_in * torch.exp(self.log_s_t) + self.b_t
 
     def intrinsics(self) -> Tensor:

@@ -69,6 +69,11 @@ class FitConfig:
     """Adam learning rate of the per-frame camera biases b_R, b_t."""
     lr_camera_scale: float = 1e-2
     """Adam learning rate of the per-sequence log scales of translation and focal length."""
+    camera_bias_on: Literal["translation", "centre"] = "centre"
+    """What the per-frame translation bias b_t moves: the camera's centre, or its translation t (a rotation bias
+    then also swings the centre about the world origin, unpenalised). On t, the fit turned the direction of travel
+    of a follow camera the front-end had right to a degree by 12 degrees on rendered video (`docs/fit.md`,
+    "Camera refinement")."""
     anchor_frame: Literal["camera", "world"] = "world"
     """Frame of the root orientation/translation anchors of L_warmup: the camera's (as estimated) or the world's."""
     anchor_follows_scale: bool = False

@@ -122,7 +122,8 @@ def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None, body:
         theta = start.theta_init.float()
         motion.initialise_to(rotmat_to_rot6d(theta[:, 1:]), rotmat_to_rot6d(theta[:, 0]), start.x_init.float(),
                              cfg.closed_form_ridge)
-    camera = CameraRefinement(start.cam_R, start.cam_t, start.cam_K, trust=start.cam_trust, static=start.cam_static)
+    camera = CameraRefinement(start.cam_R, start.cam_t, start.cam_K, trust=start.cam_trust, static=start.cam_static,
+                              bias_on=cfg.camera_bias_on)
     kp = start.keypoints.float()
     contacts = None
     if start.contacts is not None and cfg.foot_lock != "off":
