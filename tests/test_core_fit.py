@@ -66,9 +66,8 @@ def test_clean_bundle_fit_recovers_the_motion(clean_scene):
     pred = result.motion.joints_world
     assert mpjpe(pred, gt) < 0.7 * mpjpe(init, gt)
     # Globally the fit is judged against its own start (the body start, the fit's default). Against the heuristic
-    # start it wins on the held-out benchmark's mean (0.73x), not on every scene: here the start's SLAM scale, the
-    # stance foot's blended with the body's, is 0.85 of the truth (the stance foot's alone 0.92), and the fit ends
-    # 4 mm behind the heuristic start (161 against 157 mm).
+    # start it wins on the held-out benchmark's mean (docs/benchmarks.md, "The current fit"), not on every scene:
+    # a scene whose body-based SLAM scale is off can end behind the heuristic start.
     own_start = initial_motion(clean_scene.bundle, quick(), odometer=load_default_odometer()).joints_world
     assert g_mpjpe(pred, gt) < g_mpjpe(own_start, gt)
     assert result.report["reprojection_px"] < 15.0

@@ -281,8 +281,8 @@ def _body_path(a: Tensor, C: Tensor, stance_scale: float, M: Tensor, v_world: Te
             notes.append(f"under the {base_source} SLAM scale ({stance_scale:.3g}) the person would move at "
                          f"{stance_speed:.2f} m/s while the body says {body_speed:.2f} m/s: the scale comes from the "
                          f"body instead ({s_body:.3g})")
-        elif base_source == "stance-foot" and body_speed < (np.inf if cfg.blend_max_speed_ms is None
-                                                            else cfg.blend_max_speed_ms):
+        elif base_source == "stance-foot" and (cfg.blend_max_speed_ms is None
+                                                or body_speed < cfg.blend_max_speed_ms):
             k = cfg.blend_body_weight
             s, source = float(np.exp(k * np.log(s_body) + (1 - k) * np.log(stance_scale))), "stance-foot+body"
         else:

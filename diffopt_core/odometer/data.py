@@ -84,7 +84,7 @@ def sample_windows(a: Arrays, rng: np.random.Generator, batch: int,
     """`batch` windows, each inside one segment, as one or two (inputs, targets) groups of equal-length windows.
 
     Every frame is equally likely to anchor a window, whatever its segment's length. Windows in segments of at
-    least `length` frames are `length` long; the rest (the archive's runs and dashes are 2-3 s clips) form a second
+    least `length` frames are `length` long; the rest (the archive's runs and dashes are 2-4 s clips) form a second
     group whose windows are as long as its shortest segment. Requiring `length` frames of every segment, as this
     did before, left every clip shorter than 4.8 s out of training, and with them every run faster than 2 m/s.
     """

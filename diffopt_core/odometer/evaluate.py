@@ -3,8 +3,9 @@
 Contact F1 (probability > 0.5 against the labels, all four foot points pooled), root speed error (mean absolute
 difference of planar speed, m/s), root velocity error (mean vector distance, m/s), heading-rate error (mean
 absolute, deg/s) and root height error (mean absolute, m), and the speed read per band of true speed (the summed
-predicted over the summed true speed of the frames in the band: 1 is unbiased). The baseline predicts the training set's mean of every
-target (a constant velocity, a constant height, no turning) and, for contacts, the training set's majority label.
+predicted over the summed true speed of the frames in the band: 1 is unbiased). The baseline predicts the training
+set's mean of every target (a constant velocity, a constant height, no turning) and, for contacts, the training
+set's majority label.
 """
 
 from __future__ import annotations
