@@ -83,6 +83,23 @@ def test_windows_never_straddle_two_clips() -> None:
         s.sample(np.random.default_rng(0), 1, 60)
 
 
+def test_training_windows_reach_every_clip_however_short() -> None:
+    """Clips shorter than the training window are drawn as often as their share of the frames."""
+    lengths = (200, 45, 300, 40, 60)
+    feats = [np.full((n, 137), float(i), np.float32) for i, n in enumerate(lengths)]
+    s = WindowSampler(feats, np.zeros(137, np.float32), np.ones(137, np.float32))
+    rng, seen = np.random.default_rng(0), np.zeros(len(lengths))
+    for _ in range(200):
+        groups = s.sample_groups(rng, 32, 64)
+        assert sum(len(g) for g in groups) == 32
+        for g in groups:
+            assert (g[:, :, 0] == g[:, :1, 0]).all()  # one clip per window
+            assert g.shape[1] == 64 or g.shape[1] <= 60
+            np.add.at(seen, g[:, 0, 0].numpy().astype(int), 1)
+    share = np.array(lengths) / sum(lengths)
+    np.testing.assert_allclose(seen / seen.sum(), share, atol=0.02)
+
+
 def test_checkpoint_round_trip_and_bad_files(tmp_path: Path) -> None:
     m = Denoiser(TINY)
     save_checkpoint(tmp_path / "p.pt", m, torch.zeros(137), torch.ones(137), ["a", "b"], {"steps": 3}, half=True)

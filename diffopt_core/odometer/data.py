@@ -20,7 +20,7 @@ from diffopt_core.body.model import forward_kinematics, load_body
 from diffopt_core.eval.corruption import corrupt_pose
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.odometer.features import ODOMETER_FPS, local_inputs, targets
-from diffopt_core.prior.dataset import Clip
+from diffopt_core.prior.dataset import Clip, anchored_windows
 from diffopt_core.prior.features import mirror_joints
 
 NOISE_PRESETS = ("easy", "emdb-like", "hard")
@@ -81,25 +81,8 @@ def build_arrays(clips: list[Clip], noise: tuple[str | None, ...], mirror: bool,
 
 def sample_windows(a: Arrays, rng: np.random.Generator, batch: int,
                    length: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """`batch` windows, each inside one segment, as one or two (inputs, targets) groups of equal-length windows.
-
-    Every frame is equally likely to anchor a window, whatever its segment's length. Windows in segments of at
-    least `length` frames are `length` long; the rest (the archive's runs and dashes are 2-4 s clips) form a second
-    group whose windows are as long as its shortest segment. Requiring `length` frames of every segment, as this
-    did before, left every clip shorter than 4.8 s out of training, and with them every run faster than 2 m/s.
-    """
-    ends = np.cumsum(a.lengths)
-    starts = ends - a.lengths
-    anchor = rng.integers(0, ends[-1], size=batch)
-    seg = np.searchsorted(ends, anchor, side="right")
-    long = a.lengths[seg] >= length
-    groups = []
-    for pick in (long, ~long):
-        if not pick.any():
-            continue
-        span = length if pick is long else int(a.lengths[seg[pick]].min())
-        s, n = starts[seg[pick]], a.lengths[seg[pick]]
-        lo = np.clip(anchor[pick] - rng.integers(0, span, size=int(pick.sum())), s, s + n - span)
-        idx = lo[:, None] + np.arange(span)[None]
-        groups.append((torch.from_numpy(a.inputs[idx]), torch.from_numpy(a.targets[idx])))
-    return groups
+    """`batch` windows as one or two (inputs, targets) groups of equal-length windows (`anchored_windows`: every
+    frame alike). Requiring `length` frames of every segment, as this did before, left every clip shorter than
+    4.8 s out of training, and with them every run faster than 2 m/s."""
+    return [(torch.from_numpy(a.inputs[idx]), torch.from_numpy(a.targets[idx]))
+            for idx in anchored_windows(a.lengths, rng, batch, length)]

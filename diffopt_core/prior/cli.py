@@ -20,13 +20,15 @@ from diffopt_core.runtime import set_threads
 
 def _train(args: argparse.Namespace) -> int:
     from diffopt_core.prior.train import TrainConfig, train
-    cfg = TrainConfig(steps=args.steps, minutes=args.minutes, stop_after=args.stop_after, batch=args.batch, window=args.window, lr=args.lr,
-                      seed=args.seed, threads=args.threads, device=args.device,
+    cfg = TrainConfig(steps=args.steps, minutes=args.minutes, stop_after=args.stop_after, batch=args.batch,
+                      window=args.window, lr=args.lr, seed=args.seed, threads=args.threads, device=args.device,
+                      snapshot_every=args.snapshot_every,
                       groups=tuple(args.groups) if args.groups else None,
                       denoiser=DenoiserConfig(width=args.width, layers=args.layers, heads=args.heads,
                                               max_frames=max(196, args.window)))
     command = _command_line("train", args, ("data", "out", "steps", "minutes", "seed", "groups", "batch", "window",
-                                            "lr", "width", "layers", "heads", "threads", "device", "resume", "stop_after"))
+                                            "lr", "width", "layers", "heads", "threads", "device", "resume", "stop_after",
+                                            "snapshot_every"))
     meta = train(args.data, args.out, cfg, command=command, progress=not args.quiet, resume=args.resume)
     print(json.dumps({k: meta[k] for k in ("steps", "wall_s", "val_untrained", "val_ema")}, indent=1))
     print(f"wrote {Path(args.out) / 'prior.pt'}")
@@ -127,6 +129,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="torch threads (1 is faster than 2 on a shared 2-core machine)")
     t.add_argument("--stop-after", type=_positive(int), default=None, metavar="N",
                    help="run N steps now, of a schedule over --steps (continue later with --resume)")
+    t.add_argument("--snapshot-every", type=_positive(int), default=None, metavar="N",
+                   help="also keep the EMA weights every N steps as prior_stepN.pt")
     t.add_argument("--device", default="cpu", help="torch device of the training step, e.g. cuda")
     t.add_argument("--resume", default=None, metavar="STATE",
                    help="continue the run whose state.pt this is (same data and size; --steps is the new total)")

@@ -108,7 +108,8 @@ def clip_features(clips: list[Clip], mirror: bool, min_frames: int = 8) -> list[
 
 
 class WindowSampler:
-    """Uniform random windows of a given length over a list of feature arrays, from a numpy Generator."""
+    """Random windows over a list of feature arrays, from a numpy Generator: `sample` for fixed-length windows
+    (validation), `sample_groups` for training, which reaches every frame of every clip alike."""
 
     def __init__(self, feats: list[np.ndarray], mean: np.ndarray, std: np.ndarray) -> None:
         self.data = np.concatenate(feats).astype(np.float32)
@@ -128,6 +129,35 @@ class WindowSampler:
         within = k - (cum[ci] - counts[ci])
         idx = (self.starts[ci] + within)[:, None] + np.arange(length)[None]
         return torch.from_numpy(self.data[idx])
+
+    def sample_groups(self, rng: np.random.Generator, batch: int, length: int) -> list[torch.Tensor]:
+        """`batch` windows as one or two groups of equal-length (n, L, 137) windows (`anchored_windows`)."""
+        return [torch.from_numpy(self.data[idx]) for idx in anchored_windows(self.lengths, rng, batch, length)]
+
+
+def anchored_windows(lengths: np.ndarray, rng: np.random.Generator, batch: int, length: int) -> list[np.ndarray]:
+    """Frame indices into the concatenation of segments of `lengths`: `batch` windows, each inside one segment, as
+    one or two (n, L) groups of equal-length windows.
+
+    Every frame is equally likely to anchor a window, whatever its segment's length. Windows in segments of at
+    least `length` frames are `length` long; the rest form a second group as long as its shortest segment. Drawing
+    only whole `length`-frame windows (`WindowSampler.sample`) never trains on a segment shorter than the window
+    and under-weights the first and last frames of every segment: the mocap's runs and dashes are 2-4 s clips.
+    """
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    anchor = rng.integers(0, ends[-1], size=batch)
+    seg = np.searchsorted(ends, anchor, side="right")
+    long = lengths[seg] >= length
+    groups = []
+    for pick in (long, ~long):
+        if not pick.any():
+            continue
+        span = length if pick is long else int(lengths[seg[pick]].min())
+        s, n = starts[seg[pick]], lengths[seg[pick]]
+        lo = np.clip(anchor[pick] - rng.integers(0, span, size=int(pick.sum())), s, s + n - span)
+        groups.append(lo[:, None] + np.arange(span)[None])
+    return groups
 
 
 def feature_stats(feats: list[np.ndarray], min_std: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:

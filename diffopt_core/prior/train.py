@@ -47,7 +47,7 @@ class TrainConfig:
     batch: int = 32
     """Windows per batch."""
     window: int = 64
-    """Window length in frames at 20 fps (64 keeps 76% of the clips usable; the median clip is 99 frames)."""
+    """Window length in frames at 20 fps (the median clip is 99 frames; shorter clips form their own group)."""
     short_window_prob: float = 0.25
     """Fraction of batches that use a shorter random length in [16, window], so short motions are in-distribution."""
     lr: float = 4e-4
@@ -68,6 +68,8 @@ class TrainConfig:
     """Validation / log period in steps."""
     checkpoint_minutes: float = 5.0
     """Write `out/prior.pt` at least this often."""
+    snapshot_every: int | None = None
+    """Also keep the EMA weights of every multiple of this many steps as `out/prior_stepN.pt`, for evaluation."""
     threads: int = 1
     """torch intra-op threads."""
     device: str = "cpu"
@@ -168,11 +170,13 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
     def wall() -> float:
         return elapsed_before + time.monotonic() - t0
 
-    def save(final: bool) -> None:
+    def save(final: bool, name: str = "prior.pt") -> None:
         meta.update(steps=step, wall_s=round(wall(), 1), final=final,
                     val_ema=validation_loss(ema, diffusion, val_windows, VAL_T))
-        save_checkpoint(out / "prior.pt", ema, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
+        save_checkpoint(out / name, ema, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
                         half=True)
+        if name != "prior.pt":
+            return
         torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                     "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "step": step, "elapsed": wall(), "history": history,
                     "val_untrained": meta["val_untrained"], "runs": meta["runs"]}, out / "state.tmp")
@@ -193,11 +197,12 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
         length = cfg.window
         if rng.random() < cfg.short_window_prob:
             length = int(rng.integers(16, cfg.window + 1))
-        x0 = sampler.sample(rng, cfg.batch, length)
-        t = torch.from_numpy(rng.integers(0, diffusion.num_steps, size=cfg.batch)).to(dev)
-        noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32)).to(dev)
-        x0 = x0.to(dev)
-        loss = (model(diffusion.q_sample(x0, t, noise), t) - x0).pow(2).mean()
+        loss = torch.zeros((), device=dev)
+        for x0 in sampler.sample_groups(rng, cfg.batch, length):  # each group weighted by its windows
+            t = torch.from_numpy(rng.integers(0, diffusion.num_steps, size=len(x0))).to(dev)
+            noise = torch.from_numpy(rng.standard_normal(x0.shape).astype(np.float32)).to(dev)
+            x0 = x0.to(dev)
+            loss = loss + len(x0) / cfg.batch * (model(diffusion.q_sample(x0, t, noise), t) - x0).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -215,6 +220,8 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
                             "train": float(np.mean(running)), "val": val, "val_mean": float(np.mean(list(val.values())))})
             bar.set_postfix(train=f"{history[-1]['train']:.3f}", val=f"{history[-1]['val_mean']:.3f}")
             running = []
+        if cfg.snapshot_every and step % cfg.snapshot_every == 0 and step < cfg.steps:
+            save(final=False, name=f"prior_step{step}.pt")
         if time.monotonic() - last_ckpt > cfg.checkpoint_minutes * 60:
             save(final=False)
             last_ckpt = time.monotonic()
