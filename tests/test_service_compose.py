@@ -94,7 +94,8 @@ def test_dockerfile_ships_what_the_commands_need() -> None:
     for path in ("app", "service", "worker", "diffopt_core", "migrations", "alembic.ini", "pyproject.toml"):
         assert re.search(rf"^COPY .*\b{re.escape(path)}\b", text, re.M), path
         assert (REPO_ROOT / path).exists()
-    assert "pip install -e ." in text  # alembic.ini and migrations/ stay beside service/db/session.py
+    # editable, so alembic.ini and migrations/ stay beside service/db/session.py; the video extra for uploads
+    assert "pip install -e '.[video]'" in text and "libgl1" in text
     # Blender for the fbx export, from the Debian release blender_import.py is tested with
     assert "apt-get install -y --no-install-recommends blender python3-numpy" in text
     assert re.search(r"^FROM python:3\.11-slim-bookworm$", text, re.M)
