@@ -31,7 +31,7 @@ from diffopt_core.eval.scenario_config import scenario_preset  # noqa: E402
 from diffopt_core.eval.score import score_motion  # noqa: E402
 from diffopt_core.fit import fit, fit_preset, initial_motion  # noqa: E402
 from diffopt_core.odometer import load_default_odometer  # noqa: E402
-from diffopt_core.prior import SDSConfig, load_default_prior  # noqa: E402
+from diffopt_core.prior import SDSConfig, load_default_prior, load_prior  # noqa: E402
 from diffopt_core.prior.dataset import is_held_out  # noqa: E402
 from diffopt_core.runtime import set_threads  # noqa: E402
 
@@ -142,10 +142,12 @@ def main() -> int:
     ap.add_argument("--scenario", default="emdb-like")
     ap.add_argument("--clip-set", choices=("validation", "wide"), default="validation",
                     help="VALIDATION_CLIPS, or `wide_clips()` (50 clips; meant for the init-* variants)")
+    ap.add_argument("--prior", default=None, help="a prior checkpoint file (default: the shipped prior)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     set_threads(2)
-    body, prior, odometer = load_body(), load_default_prior(), load_default_odometer()
+    prior = load_prior(args.prior) if args.prior else load_default_prior()
+    body, odometer = load_body(), load_default_odometer()
     cfg = scenario_preset(args.scenario)
     rows: list[dict] = []
     clips = VALIDATION_CLIPS if args.clip_set == "validation" else wide_clips()
