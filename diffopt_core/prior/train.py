@@ -170,13 +170,14 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
     def wall() -> float:
         return elapsed_before + time.monotonic() - t0
 
-    def save(final: bool, name: str = "prior.pt") -> None:
+    def save_weights(name: str, final: bool) -> None:
         meta.update(steps=step, wall_s=round(wall(), 1), final=final,
                     val_ema=validation_loss(ema, diffusion, val_windows, VAL_T))
         save_checkpoint(out / name, ema, torch.from_numpy(mean), torch.from_numpy(std), held_names, meta,
                         half=True)
-        if name != "prior.pt":
-            return
+
+    def save(final: bool) -> None:
+        save_weights("prior.pt", final)
         torch.save({"model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                     "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "step": step, "elapsed": wall(), "history": history,
                     "val_untrained": meta["val_untrained"], "runs": meta["runs"]}, out / "state.tmp")
@@ -221,7 +222,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, command: str = ""
             bar.set_postfix(train=f"{history[-1]['train']:.3f}", val=f"{history[-1]['val_mean']:.3f}")
             running = []
         if cfg.snapshot_every and step % cfg.snapshot_every == 0 and step < cfg.steps:
-            save(final=False, name=f"prior_step{step}.pt")
+            save_weights(f"prior_step{step}.pt", final=False)
         if time.monotonic() - last_ckpt > cfg.checkpoint_minutes * 60:
             save(final=False)
             last_ckpt = time.monotonic()
