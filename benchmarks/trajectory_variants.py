@@ -2,6 +2,7 @@
 
     python benchmarks/trajectory_variants.py --variants init init-body fit fit-no-contact --seeds 0 1 2
     python benchmarks/trajectory_variants.py --camera pan --variants init init-body     # VO read a follow as a pan
+    python benchmarks/trajectory_variants.py --threads 1 --variants ... &   # two processes side by side
 
 Each clip's most dynamic 100 frames (the benchmark's trimmed protocol) become an emdb-like scenario per seed. With
 `--camera pan` every camera centre is replaced by the first one (R kept): what visual odometry gives when it
@@ -106,7 +107,20 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "fit-sds-4-windows": ("fit", {"sds": {"windows_per_step": 4}}),
     "fit-sds-ddim-4": ("fit", {"sds": {"ddim_steps": 4}}),
     "fit-sds-0.3": ("fit", {"weights": {"sds": 0.3}}),
+    "fit-sds-1.0": ("fit", {"weights": {"sds": 1.0}}),
+    "fit-sds-0.03": ("fit", {"weights": {"sds": 0.03}}),
+    "fit-sds-no-root": ("fit", {"sds": {"blocks": ("local", "velocity", "contact")}}),
+    "fit-sds-no-contact": ("fit", {"sds": {"blocks": ("root", "local", "velocity")}}),
+    "fit-sds-root-velocity": ("fit", {"sds": {"blocks": ("root", "velocity")}}),
     "fit-no-finetune": ("fit", {"skip_finetune": True}),
+    "fit-guidance-anchor-all": ("fit", {"guidance_root_anchor": 1.0}),
+    "fit-no-finetune-guidance-anchor-all": ("fit", {"skip_finetune": True, "guidance_root_anchor": 1.0}),
+    "fit-guidance-anchor-0.1": ("fit", {"guidance_root_anchor": 0.1}),
+    "fit-no-finetune-guidance-anchor-0.1": ("fit", {"skip_finetune": True, "guidance_root_anchor": 0.1}),
+    "fit-guidance-anchor-0.3": ("fit", {"guidance_root_anchor": 0.3}),
+    "fit-no-finetune-guidance-anchor-0.3": ("fit", {"skip_finetune": True, "guidance_root_anchor": 0.3}),
+    "fit-guidance-anchor-0.01": ("fit", {"guidance_root_anchor": 0.01}),
+    "fit-no-finetune-guidance-anchor-0.01": ("fit", {"skip_finetune": True, "guidance_root_anchor": 0.01}),
 }
 
 
@@ -137,6 +151,7 @@ def main() -> int:
     ap.add_argument("--variants", nargs="+", default=["init", "init-body", "fit", "fit-no-contact"],
                     choices=list(VARIANTS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (1 for two processes side by side)")
     ap.add_argument("--preset", default="default", help="fit preset")
     ap.add_argument("--camera", choices=("slam", "pan"), default="slam")
     ap.add_argument("--scenario", default="emdb-like")
@@ -145,7 +160,7 @@ def main() -> int:
     ap.add_argument("--prior", default=None, help="a prior checkpoint file (default: the shipped prior)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
-    set_threads(2)
+    set_threads(args.threads)
     prior = load_prior(args.prior) if args.prior else load_default_prior()
     body, odometer = load_body(), load_default_odometer()
     cfg = scenario_preset(args.scenario)

@@ -149,6 +149,25 @@ def test_every_ablation_runs(noisy_scene, ablation):
     assert result.report["stages"]
 
 
+def test_the_root_anchor_in_stage_2_keeps_sds_from_carrying_the_root_away(noisy_scene):
+    """Without stage 3 nothing else brings the root back (the `no-finetune` ablation): anchored in stage 2 as in
+    stages 1 and 3 (`guidance_root_anchor` = 1), its path stays by the start's; with the paper's articulation-only
+    anchor (0) the prior moves it."""
+    from diffopt_core.prior import load_default_prior
+
+    prior, odometer = load_default_prior(), load_default_odometer()
+    iters = {"warmup": 60, "guidance": 80, "finetune": 0}
+    start = initial_motion(noisy_scene.bundle, quick(), odometer=odometer).joints_world[:, 0]
+
+    def drift(anchor: float) -> float:
+        cfg = quick(iters=iters, use_prior=True, skip_finetune=True, guidance_root_anchor=anchor)
+        pelvis = fit(noisy_scene.bundle, cfg, prior, odometer=odometer).motion.joints_world[:, 0]
+        return float(np.linalg.norm(pelvis - start, axis=-1).mean())
+
+    anchored, free = drift(1.0), drift(0.0)
+    assert anchored < 0.5 * free, (anchored, free)
+
+
 def test_the_fit_leaves_the_callers_threads_and_random_generator_alone(noisy_scene):
     import torch
 

@@ -9,7 +9,7 @@ from diffopt_core.errors import ConfigError
 from diffopt_core.prior.checkpoint import PriorModel
 from diffopt_core.prior.denoiser import Denoiser, DenoiserConfig
 from diffopt_core.prior.interface import MotionPrior
-from diffopt_core.prior.sds import DiffusionPrior, SDSConfig
+from diffopt_core.prior.sds import FEATURE_BLOCKS, DiffusionPrior, SDSConfig, feature_mask
 from diffopt_core.prior.synthetic import walking_motion
 
 
@@ -98,6 +98,19 @@ def test_short_motion_uses_all_frames_and_too_short_is_refused() -> None:
     assert (gj.abs().sum((1, 2)) > 0).all()
     with pytest.raises(ConfigError, match="too short"):
         prior.sds_loss(walking_motion(2), 20.0, torch.Generator())
+
+
+def test_feature_blocks_split_the_loss_without_overlap() -> None:
+    masks = torch.stack([feature_mask((name,)) for name in FEATURE_BLOCKS])
+    assert (masks.sum(0) == 1).all()  # every one of the 137 features in exactly one block
+    j = walking_motion(60)
+    whole = _toy_prior(SDSConfig()).sds_loss(j, 20.0, torch.Generator().manual_seed(3))
+    parts = [_toy_prior(SDSConfig(blocks=(name,))).sds_loss(j, 20.0, torch.Generator().manual_seed(3))
+             for name in FEATURE_BLOCKS]
+    torch.testing.assert_close(sum(parts), whole)
+    assert all(p > 0 for p in parts)
+    with pytest.raises(ConfigError, match="blocks"):
+        SDSConfig(blocks=("root", "hands"))
 
 
 def test_config_is_validated() -> None:

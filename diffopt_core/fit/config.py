@@ -106,6 +106,10 @@ class FitConfig:
     foot_lock: str = DEFAULT_FOOT_LOCK
     """Contact terms in stages 2-3 (needs the odometer's contacts), one of `jobspec.FOOT_LOCK_MODES`: off, auto
     (weights as configured) or strict."""
+    guidance_root_anchor: float = 0.0
+    """Weight of the root orientation and translation anchors in stage 2's human step, as a fraction of their
+    `weights`: 0 anchors the articulation only (the paper's Table 1), so SDS may carry the root away while no 2D
+    term watches it; 1 anchors the root as firmly as stages 1 and 3 do."""
     foot_lock_in_guidance: bool = False
     """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
     docs/fit.md, "Foot lock")."""
@@ -154,6 +158,8 @@ def fit_preset(name: str = DEFAULT_PRESET, **overrides) -> FitConfig:
         raise ConfigError(f"motion_representation = {cfg.motion_representation!r}; expected 'field' or 'tensors'")
     if cfg.foot_lock not in FOOT_LOCK_MODES:
         raise ConfigError(f"foot_lock = {cfg.foot_lock!r}; expected one of {', '.join(FOOT_LOCK_MODES)}")
+    if not 0.0 <= cfg.guidance_root_anchor <= 100.0:
+        raise ConfigError(f"guidance_root_anchor = {cfg.guidance_root_anchor!r}; expected a number in 0..100")
     if cfg.start not in ("heuristic", "body"):
         raise ConfigError(f"start = {cfg.start!r}; expected 'heuristic' or 'body'")
     if cfg.lr_field <= 0 or cfg.lr_camera <= 0:

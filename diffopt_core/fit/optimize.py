@@ -250,6 +250,7 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
     lock = STRICT_FACTOR if cfg.foot_lock == "strict" else 1.0
     weights.update(contact_vel=lock * W.contact_velocity, contact_height=lock * W.contact_height,
                    floor=lock * W.floor_penetration, heading_vel=W.heading_velocity)
+    guidance_weights = weights | {k: cfg.guidance_root_anchor * weights[k] for k in ("orient", "trans")}
     it = cfg.iters
     human_opt = torch.optim.Adam(p.motion.parameters(), lr=cfg.lr_field)
     camera_groups = [{"params": [p.camera.b_R, p.camera.b_t], "lr": cfg.lr_camera},
@@ -269,7 +270,8 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
             return _step(human_opt, p.warmup(s), weights)
 
         def guidance_step() -> dict[str, Tensor]:
-            out = _step(human_opt, _human_terms(p, False, False, use_sds, cfg.foot_lock_in_guidance), weights)
+            terms = _human_terms(p, False, cfg.guidance_root_anchor > 0, use_sds, cfg.foot_lock_in_guidance)
+            out = _step(human_opt, terms, guidance_weights)
             with torch.no_grad():
                 _, joints, G = p.sample()
             cam = _step(camera_opt, {"kp2d": p.loss_2d(joints, G), "cam_reg": p.camera.regularizer()}, weights)

@@ -18,11 +18,20 @@ from torch import Tensor
 from diffopt_core.errors import ConfigError
 from diffopt_core.jobspec import DEFAULT_PRIOR, check_prior, prior_path
 from diffopt_core.prior.checkpoint import PriorModel, load_checkpoint
-from diffopt_core.prior.features import joints_to_features, resample_to_fps
+from diffopt_core.prior.features import (FEATURE_DIM, SL_CONTACT, SL_LOCAL, SL_ROOT_VEL, SL_ROOT_Y, SL_VEL, SL_YAW,
+                                         joints_to_features, resample_to_fps)
 
 DEFAULT_CHECKPOINT = prior_path(DEFAULT_PRIOR)
 WEIGHTINGS = ("constant", "sigma")
 SCHEDULES = ("uniform", "anneal")
+FEATURE_BLOCKS: dict[str, tuple[slice, ...]] = {
+    "root": (SL_YAW, SL_ROOT_VEL, SL_ROOT_Y),
+    "local": (SL_LOCAL,),
+    "velocity": (SL_VEL,),
+    "contact": (SL_CONTACT,),
+}
+"""Named groups of the 137 features (`prior.features`): root yaw rate, planar velocity and height; joint positions
+relative to the pelvis; joint velocities; foot contacts."""
 
 
 @dataclass(frozen=True)
@@ -47,8 +56,14 @@ class SDSConfig:
     whose centre falls linearly from t_max to t_min as the caller's `progress` goes from 0 to 1 (coarse structure
     first, detail last, as in DreamTime and HiFA)."""
     anneal_band: int = 100
+    blocks: tuple[str, ...] = tuple(FEATURE_BLOCKS)
+    """Which feature blocks (`FEATURE_BLOCKS`) carry the gradient; the others are zeroed, so a kept feature's gradient
+    is the same whatever else is dropped."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "blocks", tuple(self.blocks))
+        if not self.blocks or any(b not in FEATURE_BLOCKS for b in self.blocks):
+            raise ConfigError(f"blocks must be a non-empty subset of {tuple(FEATURE_BLOCKS)}, got {self.blocks!r}")
         if not 0 <= self.t_min <= self.t_max <= 999:
             raise ConfigError(f"need 0 <= t_min <= t_max <= 999, got t_min={self.t_min}, t_max={self.t_max}")
         if self.weighting not in WEIGHTINGS:
@@ -121,7 +136,19 @@ class DiffusionPrior:
             w = self.model.diffusion.s[t].to(batch).reshape(K, 1, 1)
         else:
             w = torch.ones((K, 1, 1), dtype=batch.dtype, device=batch.device)
-        return 0.5 * (w * (batch - x0_hat).pow(2)).mean()
+        residual = (batch - x0_hat).pow(2)
+        if set(self.config.blocks) != set(FEATURE_BLOCKS):
+            residual = residual * feature_mask(self.config.blocks).to(residual)
+        return 0.5 * (w * residual).mean()
+
+
+def feature_mask(blocks: tuple[str, ...]) -> Tensor:
+    """Boolean (137,) mask of the features in `blocks`."""
+    mask = torch.zeros(FEATURE_DIM, dtype=torch.bool)
+    for name in blocks:
+        for sl in FEATURE_BLOCKS[name]:
+            mask[sl] = True
+    return mask
 
 
 @lru_cache(maxsize=4)
