@@ -72,10 +72,12 @@ const [, , url, out, exe, flags] = process.argv;
   await page.locator('#viewport canvas').screenshot({ path: out + '/c.png' });
   const status = await page.textContent('#status');
   const formOnJobPage = await page.evaluate(() => document.getElementById('key-form').checkVisibility());
-  await page.waitForFunction(() => document.getElementById('overlay').readyState >= 2, null, { timeout: 20000 });
-  const overlay = await page.evaluate(() => { const v = document.getElementById('overlay');
-    return { readyState: v.readyState, width: v.videoWidth, height: v.videoHeight, duration: v.duration,
-             error: v.error ? v.error.code : null, visible: v.checkVisibility() }; });
+  // Read in the same evaluation that sees a decoded frame: the looping video drops to HAVE_METADATA while it seeks
+  // back to the start, and on a loaded machine a later read can land in that gap.
+  const overlay = await (await page.waitForFunction(() => { const v = document.getElementById('overlay');
+    return v.readyState >= 2 && { readyState: v.readyState, width: v.videoWidth, height: v.videoHeight,
+                                  duration: v.duration, error: v.error ? v.error.code : null,
+                                  visible: v.checkVisibility() }; }, null, { timeout: 20000 })).jsonValue();
   // The jobs page in a fresh tab (no stored key): the form asks for it, refuses a wrong one, lists with the right one.
   const list = await browser.newPage();
   list.on('pageerror', (e) => errors.push(String(e)));
