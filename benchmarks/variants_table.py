@@ -1,6 +1,6 @@
 """Tabulate `trajectory_variants.py --json` files together, each variant paired against a reference.
 
-    python benchmarks/variants_table.py benchmarks/results/trajectory_anchor*.json --reference fit
+    python benchmarks/variants_table.py benchmarks/results/trajectory_guidance_anchor_*.json --reference fit
 
 Rows are matched by (clip, seed); a variant present in several files takes its first file's rows. Prints the
 means of `trajectory_variants.METRICS`, the median path ratio, and, against the reference, the paired mean change

@@ -81,6 +81,7 @@ class DiffusionPrior:
     def __init__(self, model: PriorModel, config: SDSConfig | None = None, name: str | None = None) -> None:
         self.model = model
         self.config = config or SDSConfig()
+        self._mask = None if set(self.config.blocks) == set(FEATURE_BLOCKS) else feature_mask(self.config.blocks)
         groups = "+".join(model.meta.get("groups", [])) or "unknown-data"
         self.name = name or f"diffopt-mdm-pos137-{groups}"
 
@@ -137,8 +138,8 @@ class DiffusionPrior:
         else:
             w = torch.ones((K, 1, 1), dtype=batch.dtype, device=batch.device)
         residual = (batch - x0_hat).pow(2)
-        if set(self.config.blocks) != set(FEATURE_BLOCKS):
-            residual = residual * feature_mask(self.config.blocks).to(residual)
+        if self._mask is not None:
+            residual = residual * self._mask.to(residual)
         return 0.5 * (w * residual).mean()
 
 
