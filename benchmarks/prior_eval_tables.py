@@ -16,13 +16,16 @@ def main(path: str) -> None:
         v = r["val"]
         ts = list(v["trained"])
         print("| t | " + " | ".join(ts) + " |\n|---|" + "---|" * len(ts))
-        for k in ("trained", "untrained"):
-            print(f"| {k} | " + " | ".join(f"{v[k][t]:.3f}" for t in ts) + " |")
+        for k in ("trained", "untrained", "trained_foot_step"):
+            if k in v:  # older files lack the foot-step row
+                print(f"| {k} | " + " | ".join(f"{v[k][t]:.3f}" for t in ts) + " |")
         print()
     if "samples" in r:
         s = r["samples"]
-        keys = ("foot_skate_speed_m_s", "foot_skate_ratio", "bone_length_cv", "joint_speed_p50_m_s",
-                "joint_speed_p90_m_s", "joint_speed_p99_m_s", "root_height_m")
+        keys = ("foot_skate_speed_m_s", "foot_skate_ratio", "moving_share", "foot_skate_ratio_moving",
+                "pelvis_speed_m_s", "bone_length_cv", "joint_speed_p50_m_s", "joint_speed_p90_m_s",
+                "joint_speed_p99_m_s", "root_height_m")
+        keys = tuple(k for k in keys if all(k in row for row in s.values()))  # older files lack the newer columns
         print("| set | n | " + " | ".join(keys) + " |\n|---|---|" + "---|" * len(keys))
         for name, row in s.items():
             print(f"| {name} | {row['n']} | " + " | ".join(f"{row[k]:.3f}" for k in keys) + " |")

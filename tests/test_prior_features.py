@@ -9,9 +9,10 @@ import torch
 
 from diffopt_core.body.canonical import JOINT_INDEX
 from diffopt_core.errors import ConfigError
-from diffopt_core.prior.features import (FEATURE_DIM, SL_CONTACT, SL_LOCAL, SL_YAW, features_to_joints,
-                                         heading_vectors, initial_pose, joints_to_features, mirror_joints,
-                                         resample_to_fps)
+from diffopt_core.body.canonical import FOOT_JOINTS
+from diffopt_core.prior.features import (FEATURE_DIM, SL_CONTACT, SL_LOCAL, SL_ROOT_VEL, SL_VEL, SL_YAW,
+                                         features_to_joints, foot_steps, heading_vectors, initial_pose,
+                                         joints_to_features, mirror_joints, resample_to_fps)
 from diffopt_core.prior.synthetic import walking_motion
 
 
@@ -27,6 +28,23 @@ def test_round_trip_is_exact_from_the_initial_pose() -> None:
     assert f.shape == (79, FEATURE_DIM)
     yaw0, xz0 = initial_pose(j)
     torch.testing.assert_close(features_to_joints(f, yaw0, xz0), j[:-1], atol=1e-10, rtol=0)
+
+
+def test_foot_steps_are_the_decoded_feet_moving_and_match_the_velocity_block() -> None:
+    j = walking_motion(60, turn_rate=0.8, yaw0=1.0, dtype=torch.float64)
+    f = joints_to_features(j)
+    steps = foot_steps(f)
+    vel = f[:, SL_VEL].unflatten(-1, (22, 3))[:-1, list(FOOT_JOINTS)]
+    torch.testing.assert_close(steps, vel, atol=1e-12, rtol=0)
+    decoded = features_to_joints(f)[:, list(FOOT_JOINTS)]
+    world = decoded[1:] - decoded[:-1]
+    assert torch.allclose(world.norm(dim=-1), steps.norm(dim=-1), atol=1e-12)
+    batched = foot_steps(torch.stack((f, f.flip(0))))
+    torch.testing.assert_close(batched[0], steps)
+    slid = f.clone()
+    slid[:, SL_ROOT_VEL] += 0.01  # the root drifts 1 cm a frame while the legs do the same thing
+    assert torch.allclose((foot_steps(slid) - steps).norm(dim=-1), torch.full((58, 4), 0.01 * 2 ** 0.5,
+                                                                            dtype=torch.float64))
 
 
 def test_default_inverse_starts_at_origin_facing_plus_z() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from diffopt_core.prior.dataset import Clip, WindowSampler, is_held_out, load_cl
 from diffopt_core.prior.denoiser import Denoiser, DenoiserConfig
 from diffopt_core.prior.diffusion import Diffusion, cosine_alpha_bar
 from diffopt_core.prior.synthetic import walking_motion
-from diffopt_core.prior.train import TrainConfig, train
+from diffopt_core.prior.train import TrainConfig, foot_step_loss, train
 
 TINY = DenoiserConfig(width=32, layers=1, heads=2, max_frames=64)
 
@@ -154,3 +155,56 @@ def test_a_resumed_run_continues_exactly_where_it_stopped(tmp_path: Path) -> Non
     assert all(torch.equal(whole[k], split[k]) for k in whole)
     with pytest.raises(ConfigError, match="already has 80 steps"):
         train(data, tmp_path / "split", TrainConfig(**cfg), progress=False, resume=tmp_path / "split" / "state.pt")
+
+
+def test_foot_step_loss_is_zero_on_the_data_and_counts_only_planted_feet() -> None:
+    j = walking_motion(40, dtype=torch.float64)
+    from diffopt_core.prior.features import SL_CONTACT, SL_ROOT_VEL, joints_to_features
+    f = joints_to_features(j)[None]
+    mean, std = torch.zeros(137, dtype=torch.float64), torch.ones(137, dtype=torch.float64)
+    assert float(foot_step_loss(f, f, mean, std)) == 0.0
+    drift = f.clone()
+    drift[..., SL_ROOT_VEL] += 0.01
+    assert float(foot_step_loss(drift, f, mean, std)) == pytest.approx(2.0)  # (0.01^2 + 0.01^2) / 0.01^2
+    airborne = f.clone()
+    airborne[..., SL_CONTACT] = 0.0
+    assert float(foot_step_loss(drift, airborne, mean, std)) == 0.0
+    assert float(foot_step_loss(drift, airborne, mean, std, planted_only=False)) == pytest.approx(2.0)
+
+
+def test_a_fine_tune_starts_from_a_checkpoint_and_refuses_another_size(tmp_path: Path) -> None:
+    data = _archive(tmp_path / "syn.npz")
+    cfg = dict(batch=8, window=32, warmup=5, lr=2e-3, eval_every=10, val_fraction=0.15, val_windows=16, threads=1,
+               seed=3, denoiser=TINY)
+    base = train(data, tmp_path / "base", TrainConfig(steps=60, **cfg), progress=False)
+    tuned = train(data, tmp_path / "tuned", TrainConfig(steps=20, foot_weight=0.01, **cfg), progress=False,
+                  init=tmp_path / "base" / "prior.pt")
+    assert tuned["init"]["steps"] == 60 and tuned["steps"] == 20
+    history = json.loads((tmp_path / "tuned" / "history.json").read_text())["history"]
+    assert all(h["train_foot"] > 0 for h in history)
+    start = np.mean(list(base["val_ema"].values()))
+    assert np.mean(list(tuned["init"]["val"].values())) == pytest.approx(start, rel=0.02)  # float16 weights
+    assert np.mean(list(tuned["val_ema"].values())) < 1.5 * start  # it goes on from there, not from scratch
+    assert np.mean(list(tuned["val_untrained"].values())) > 2 * start
+    bigger = replace(TINY, width=48)
+    with pytest.raises(ConfigError, match="has the network"):
+        train(data, tmp_path / "x", TrainConfig(steps=5, **{**cfg, "denoiser": bigger}), progress=False,
+              init=tmp_path / "base" / "prior.pt")
+    with pytest.raises(ConfigError, match="either resume"):
+        train(data, tmp_path / "x", TrainConfig(steps=5, **cfg), progress=False, init=tmp_path / "base" / "prior.pt",
+              resume=tmp_path / "base" / "state.pt")
+
+
+def test_sample_statistics_report_skating_among_travelling_motions_apart() -> None:
+    """A set that stands still half the time halves its skating share; the share over travelling motions does not
+    move with it."""
+    from diffopt_core.prior.stats import summarise
+    pose = walking_motion(2).numpy()[:1]
+    still = np.repeat(pose, 40, axis=0)
+    sliding = still + np.arange(40)[:, None, None] * np.array([0.05, 0.0, 0.0])  # 1 m/s at 20 fps, feet too
+    both = summarise([still, sliding], fps=20.0)
+    assert both["foot_skate_ratio"] == pytest.approx(0.5)
+    assert both["moving_share"] == pytest.approx(0.5)
+    assert both["foot_skate_ratio_moving"] == pytest.approx(1.0)
+    assert both["pelvis_speed_m_s"] == pytest.approx(0.5)
+    assert np.isnan(summarise([still], fps=20.0)["foot_skate_ratio_moving"])

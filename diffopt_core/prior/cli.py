@@ -22,14 +22,16 @@ def _train(args: argparse.Namespace) -> int:
     from diffopt_core.prior.train import TrainConfig, train
     cfg = TrainConfig(steps=args.steps, minutes=args.minutes, stop_after=args.stop_after, batch=args.batch,
                       window=args.window, lr=args.lr, seed=args.seed, threads=args.threads, device=args.device,
+                      foot_weight=args.foot_weight, foot_frames=args.foot_frames,
                       snapshot_every=args.snapshot_every,
                       groups=tuple(args.groups) if args.groups else None,
                       denoiser=DenoiserConfig(width=args.width, layers=args.layers, heads=args.heads,
                                               max_frames=max(196, args.window)))
     command = _command_line("train", args, ("data", "out", "steps", "minutes", "seed", "groups", "batch", "window",
                                             "lr", "width", "layers", "heads", "threads", "device", "resume", "stop_after",
-                                            "snapshot_every"))
-    meta = train(args.data, args.out, cfg, command=command, progress=not args.quiet, resume=args.resume)
+                                            "snapshot_every", "foot_weight", "foot_frames", "init"))
+    meta = train(args.data, args.out, cfg, command=command, progress=not args.quiet, resume=args.resume,
+                 init=args.init)
     print(json.dumps({k: meta[k] for k in ("steps", "wall_s", "val_untrained", "val_ema")}, indent=1))
     print(f"wrote {Path(args.out) / 'prior.pt'}")
     return 0
@@ -134,6 +136,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--device", default="cpu", help="torch device of the training step, e.g. cuda")
     t.add_argument("--resume", default=None, metavar="STATE",
                    help="continue the run whose state.pt this is (same data and size; --steps is the new total)")
+    t.add_argument("--init", default=None, metavar="CKPT",
+                   help="start a new run (optimiser, schedule) from this prior checkpoint's weights: a fine-tune")
+    t.add_argument("--foot-weight", type=float, default=0.0,
+                   help="weight of the decoded foot-step term beside the x0-MSE (0: off; prior_feet.pt: 0.03)")
+    t.add_argument("--foot-frames", choices=("all", "planted"), default="all",
+                   help="frames the foot-step term counts: all, or the data's planted ones (contact-weighted)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 

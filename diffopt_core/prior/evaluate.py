@@ -36,7 +36,8 @@ def held_out_clips(model: PriorModel, data: str | Path) -> list[np.ndarray]:
 
 def val_report(model: PriorModel, clips: list[np.ndarray], window: int, num: int = 128,
                seed: int = 0) -> dict[str, dict[int, float]]:
-    """x0-MSE at VAL_T of the trained network and of the same architecture freshly initialised (seed 0)."""
+    """x0-MSE at VAL_T of the trained network and of the same architecture freshly initialised (seed 0), and the
+    trained network's foot-step error (`train.foot_step_loss`: how far its planted feet slide, in 0.2 m/s units)."""
     from diffopt_core.prior.dataset import Clip
     feats = clip_features([Clip("h", "", "", c) for c in clips], mirror=False)
     sampler = WindowSampler(feats, model.mean.numpy(), model.std.numpy())
@@ -44,7 +45,9 @@ def val_report(model: PriorModel, clips: list[np.ndarray], window: int, num: int
     torch.manual_seed(0)
     untrained = Denoiser(model.denoiser.config).eval()
     return {"trained": validation_loss(model.denoiser, model.diffusion, windows, VAL_T),
-            "untrained": validation_loss(untrained, model.diffusion, windows, VAL_T)}
+            "untrained": validation_loss(untrained, model.diffusion, windows, VAL_T),
+            "trained_foot_step": validation_loss(model.denoiser, model.diffusion, windows, VAL_T,
+                                                 stats=(model.mean, model.std))}
 
 
 def windows_of(clips: list[np.ndarray], frames: int, num: int, seed: int = 0) -> list[np.ndarray]:

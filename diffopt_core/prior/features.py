@@ -115,6 +115,20 @@ def features_to_joints(features: Tensor, yaw0: float | Tensor = 0.0,
     return torch.cat((pelvis[:, None], local + offset[:, None]), dim=1)
 
 
+def foot_steps(features: Tensor) -> Tensor:
+    """(..., T, 137) features -> (..., T-1, 4, 3) displacement of the four foot joints from frame t to t+1, in the
+    heading frame of t, as `features_to_joints` decodes them: the root's step plus the change of the pelvis-relative
+    position, turned by the yaw velocity. Frame-local (no integration), so it is cheap to use as a training loss."""
+    feet = [j - 1 for j in FOOT_JOINTS]  # the local block starts at joint 1
+    local = features[..., SL_LOCAL].unflatten(-1, (21, 3))[..., feet, :]
+    yaw = features[..., :-1, 0:1]
+    sc = torch.cat((torch.sin(yaw), torch.cos(yaw)), dim=-1)[..., None, :]
+    nxt = rotate_from_heading(local[..., 1:, :, :], sc)
+    rv = features[..., :-1, SL_ROOT_VEL]
+    root = torch.stack((rv[..., 0], torch.zeros_like(rv[..., 0]), rv[..., 1]), dim=-1)[..., None, :]
+    return root + nxt - local[..., :-1, :, :]
+
+
 def initial_pose(joints: Tensor) -> tuple[Tensor, Tensor]:
     """Yaw (radians) and pelvis (x, z) of frame 0, to pass to `features_to_joints` for an exact round trip."""
     sc = heading_vectors(joints[:1])[0]

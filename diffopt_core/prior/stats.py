@@ -14,6 +14,9 @@ CONTACT_HEIGHT = 0.05
 """A foot joint within this height (m) above the motion's floor counts as on the ground."""
 SKATE_SPEED = 0.2
 """Horizontal speed (m/s) above which a grounded foot joint counts as skating."""
+MOVING_SPEED = 0.5
+"""Mean horizontal pelvis speed (m/s) from which a motion counts as travelling: a set of motions that stand still
+more often skates less for that reason alone, so the skating share is also reported over these motions only."""
 
 
 def foot_skating(joints: np.ndarray, fps: float) -> tuple[float, float]:
@@ -40,14 +43,24 @@ def joint_speeds(joints: np.ndarray, fps: float) -> np.ndarray:
     return (np.linalg.norm(joints[1:] - joints[:-1], axis=-1) * fps).ravel()
 
 
+def pelvis_speed(joints: np.ndarray, fps: float) -> float:
+    """Mean horizontal speed of the pelvis (m/s)."""
+    return float(np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1).mean() * fps)
+
+
 def summarise(motions: list[np.ndarray], fps: float) -> dict[str, float]:
     """Statistics pooled over a set of motions."""
     skate = np.array([foot_skating(m, fps) for m in motions])
     speeds = np.concatenate([joint_speeds(m, fps) for m in motions])
+    pelvis = np.array([pelvis_speed(m, fps) for m in motions])
+    moving = pelvis >= MOVING_SPEED
     return {
         "n": len(motions),
         "foot_skate_speed_m_s": float(np.nanmean(skate[:, 0])),
         "foot_skate_ratio": float(np.nanmean(skate[:, 1])),
+        "moving_share": float(moving.mean()),
+        "foot_skate_ratio_moving": float(np.nanmean(skate[moving, 1])) if moving.any() else float("nan"),
+        "pelvis_speed_m_s": float(pelvis.mean()),
         "bone_length_cv": float(np.mean([bone_length_cv(m) for m in motions])),
         "joint_speed_p50_m_s": float(np.percentile(speeds, 50)),
         "joint_speed_p90_m_s": float(np.percentile(speeds, 90)),
