@@ -127,3 +127,22 @@ def test_sample_command_writes_motions_longer_than_the_window(tmp_path: Path) ->
     assert np.isfinite(z["joints"]).all()
     pelvis = z["joints"][:, :, 0, 1]
     assert 0.3 < float(np.median(pelvis)) < 1.5  # the pelvis stays at a human height
+
+
+def test_the_feet_prior_keeps_planted_feet_planted_better_than_the_default(prior: DiffusionPrior,
+                                                                             clip: torch.Tensor) -> None:
+    """`checkpoints/prior_feet.pt`, the default fine-tuned with the foot-step term (MODEL_CARD, "Foot steps"): on a
+    real held-out walk its denoised planted feet slide far less than the default's, and it still denoises."""
+    from diffopt_core.prior.checkpoint import load_checkpoint
+    feet = load_checkpoint(DEFAULT_CHECKPOINT.parent / "prior_feet.pt")
+    assert feet.meta["init"]["steps"] == prior.model.meta["steps"] and feet.held_out == prior.model.held_out
+    ts = (300, 600)
+    errors = {}
+    for name, m in (("default", prior.model), ("feet", feet)):
+        x = m.normalise(joints_to_features(clip))
+        W = int(m.meta["window"])
+        windows = torch.stack([x[s:s + W] for s in range(0, x.shape[0] - W + 1, W // 4)])
+        errors[name] = validation_loss(m.denoiser, m.diffusion, windows, ts, stats=(m.mean, m.std))
+        assert max(validation_loss(m.denoiser, m.diffusion, windows, ts).values()) < 0.2
+    for t in ts:
+        assert errors["feet"][t] < 0.6 * errors["default"][t], errors
