@@ -1,6 +1,8 @@
 """Tabulate `trajectory_variants.py --json` files together, each variant paired against a reference.
 
     python benchmarks/variants_table.py benchmarks/results/trajectory_guidance_anchor_*.json --reference fit
+    python benchmarks/variants_table.py benchmarks/results/trajectory_guidance_anchor_1.json \
+        benchmarks/results/trajectory_prior_foot_*.json --by-prior     # the same variants under other priors
 
 Rows are matched by (clip, seed); a variant present in several files takes its first file's rows. Prints the
 means of `trajectory_variants.METRICS`, the median path ratio, and, against the reference, the paired mean change
@@ -18,13 +20,17 @@ import numpy as np
 from trajectory_variants import METRICS
 
 
-def load_rows(paths: list[Path]) -> dict[str, dict[tuple[str, int], dict]]:
-    """variant -> (clip, seed) -> row, the first file that has a variant winning."""
+def load_rows(paths: list[Path], by_prior: bool = False) -> dict[str, dict[tuple[str, int], dict]]:
+    """variant -> (clip, seed) -> row, the first file that has a variant winning. With `by_prior`, a variant run
+    with `--prior FILE` is named "variant @ FILE", so the same variant under different priors stays apart."""
     out: dict[str, dict[tuple[str, int], dict]] = {}
     for path in paths:
         found: dict[str, dict[tuple[str, int], dict]] = {}
-        for row in json.loads(path.read_text())["rows"]:
-            found.setdefault(row["variant"], {})[(row["clip"], row["seed"])] = row
+        data = json.loads(path.read_text())
+        prior = data.get("args", {}).get("prior")
+        for row in data["rows"]:
+            name = f"{row['variant']} @ {prior}" if by_prior and prior else row["variant"]
+            found.setdefault(name, {})[(row["clip"], row["seed"])] = row
         for variant, rows in found.items():
             out.setdefault(variant, rows)
     return out
@@ -51,8 +57,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("files", nargs="+", type=Path)
     ap.add_argument("--reference", default="fit")
+    ap.add_argument("--by-prior", action="store_true",
+                    help="keep a variant run with another prior (`--prior`) apart, named 'variant @ FILE'")
     args = ap.parse_args()
-    print(table(load_rows(args.files), args.reference))
+    print(table(load_rows(args.files, args.by_prior), args.reference))
     return 0
 
 

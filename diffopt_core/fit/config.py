@@ -39,7 +39,8 @@ class LossWeights:
     warmup_trans: float = 1.0
     """Root translation anchor to the heuristic x_init (m^2), stages 1 and 3."""
     sds: float = 0.1
-    """Score distillation term L_Diff (stages 2 and 3)."""
+    """Score distillation term L_Diff (stages 2 and 3). 0.3 tied on 100-frame segments and lost 15% of G-MPJPE on
+    whole clips (docs/fit.md, "SDS weight 0.3, and the foot-step prior")."""
     keypoints_2d: float = 1.0
     """Geman-McClure reprojection term L_2D."""
     camera_reg: float = 1.0
