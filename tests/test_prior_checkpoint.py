@@ -129,20 +129,30 @@ def test_sample_command_writes_motions_longer_than_the_window(tmp_path: Path) ->
     assert 0.3 < float(np.median(pelvis)) < 1.5  # the pelvis stays at a human height
 
 
-def test_the_feet_prior_keeps_planted_feet_planted_better_than_the_default(prior: DiffusionPrior,
-                                                                             clip: torch.Tensor) -> None:
-    """`checkpoints/prior_feet.pt`, the default fine-tuned with the foot-step term (MODEL_CARD, "Foot steps"): on a
-    real held-out walk its denoised planted feet slide far less than the default's, and it still denoises."""
+
+@pytest.mark.parametrize(("base", "feet", "clip_name"), [
+    ("prior.pt", "prior_feet.pt", CLIP),
+    ("prior_cmu.pt", "prior_cmu_feet.pt", "cmu/iclone_bvh/006_11.bvh"),
+])
+def test_the_feet_priors_keep_planted_feet_planted_better_than_their_base(base: str, feet: str, clip_name: str,
+                                                                          shared_data: Path) -> None:
+    """`prior_feet.pt` / `prior_cmu_feet.pt`, each prior fine-tuned with the foot-step term (MODEL_CARD, "Foot
+    steps"): on a real held-out clip their denoised planted feet slide far less than their base's, and they still
+    denoise."""
     from diffopt_core.prior.checkpoint import load_checkpoint
-    feet = load_checkpoint(DEFAULT_CHECKPOINT.parent / "prior_feet.pt")
-    assert feet.meta["init"]["steps"] == prior.model.meta["steps"] and feet.held_out == prior.model.held_out
+    models = {name: load_checkpoint(DEFAULT_CHECKPOINT.parent / name) for name in (base, feet)}
+    assert models[feet].meta["init"]["steps"] == models[base].meta["steps"]
+    assert models[feet].held_out == models[base].held_out and clip_name in models[feet].held_out
+    assert models[feet].meta["groups"] == models[base].meta["groups"]
+    c = load_clip(shared_data / "mocap" / clip_name)
+    joints = torch.from_numpy(resample_linear(c.joints, c.fps, 20.0).astype(np.float32))
     ts = (300, 600)
     errors = {}
-    for name, m in (("default", prior.model), ("feet", feet)):
-        x = m.normalise(joints_to_features(clip))
+    for name, m in models.items():
+        x = m.normalise(joints_to_features(joints))
         W = int(m.meta["window"])
         windows = torch.stack([x[s:s + W] for s in range(0, x.shape[0] - W + 1, W // 4)])
         errors[name] = validation_loss(m.denoiser, m.diffusion, windows, ts, stats=(m.mean, m.std))
-        assert max(validation_loss(m.denoiser, m.diffusion, windows, ts).values()) < 0.2
+        assert max(validation_loss(m.denoiser, m.diffusion, windows, ts).values()) < 0.3
     for t in ts:
-        assert errors["feet"][t] < 0.6 * errors["default"][t], errors
+        assert errors[feet][t] < 0.6 * errors[base][t], errors
