@@ -1,7 +1,7 @@
 """Pair two methods run by `diffopt bench --json` in different files, by (segment, seed), and say which is better.
 
     python benchmarks/paired_methods.py --a 'benchmarks/results/trimmed_prior30k_no-mdm_[ab].json' no-mdm \
-        --b 'benchmarks/results/trimmed_prior_foot_diffopt_[ab].json' diffopt
+        --b 'benchmarks/results/trimmed_prior_feet_sds_0.3_diffopt_[ab].json' diffopt
 
 Each side is a glob of JSON files (a benchmark split over processes) and the method to take from them. Prints, for
 the headline metrics, both means over the shared runs, B's change against A, and on how many runs B is lower; then
@@ -16,8 +16,9 @@ from collections import defaultdict
 
 import numpy as np
 
+from accuracy_compare import _runs
 from diffopt_core.eval.bench import RunRecord
-from diffopt_core.eval.tables import load_result, run_metric
+from diffopt_core.eval.tables import run_metric
 
 METRICS = (("G-MPJPE", "glamr", "g_mpjpe"), ("W-MPJPE100", "emdb2", "w_mpjpe100"), ("MPJPE", "local", "mpjpe"),
            ("FS", "emdb2", "foot_sliding"), ("Jitter", "emdb2", "jitter_10ms3"))
@@ -28,11 +29,7 @@ def runs_of(pattern: str, method: str) -> dict[tuple[str, int], RunRecord]:
     paths = sorted(glob.glob(pattern))
     if not paths:
         raise SystemExit(f"no file matches {pattern}")
-    out = {}
-    for path in paths:
-        result, _ = load_result(path)
-        out.update({(r.segment, r.seed): r for r in result.records if r.method == method and r.metrics is not None})
-    return out
+    return {(segment, seed): r for path in paths for (segment, seed, m), r in _runs(path).items() if m == method}
 
 
 def main() -> int:

@@ -17,7 +17,7 @@ from diffopt_core.prior.denoiser import Denoiser
 from diffopt_core.prior.features import joints_to_features
 from diffopt_core.prior.regularise import CorruptionConfig, RegulariseConfig, corrupt, errors_mm, regularise
 from diffopt_core.prior.sds import DEFAULT_CHECKPOINT
-from diffopt_core.prior.train import validation_loss
+from diffopt_core.prior.train import validation_errors, validation_loss
 
 CLIP = "bandai/dataset-2/dataset-2_walk_active_003.bvh.gz"
 
@@ -152,7 +152,7 @@ def test_the_feet_priors_keep_planted_feet_planted_better_than_their_base(base: 
         x = m.normalise(joints_to_features(joints))
         W = int(m.meta["window"])
         windows = torch.stack([x[s:s + W] for s in range(0, x.shape[0] - W + 1, W // 4)])
-        errors[name] = validation_loss(m.denoiser, m.diffusion, windows, ts, stats=(m.mean, m.std))
-        assert max(validation_loss(m.denoiser, m.diffusion, windows, ts).values()) < 0.3
+        mse, errors[name] = validation_errors(m.denoiser, m.diffusion, windows, ts, (m.mean, m.std))
+        assert max(mse.values()) < 0.3
     for t in ts:
         assert errors[feet][t] < 0.6 * errors[base][t], errors

@@ -22,7 +22,7 @@ from diffopt_core.prior.regularise import CorruptionConfig, RegulariseConfig, ex
 from diffopt_core.prior.sample import noise_motions, sample_motions
 from diffopt_core.prior.sds import DiffusionPrior, SDSConfig
 from diffopt_core.prior.stats import summarise
-from diffopt_core.prior.train import VAL_T, validation_loss
+from diffopt_core.prior.train import VAL_T, validation_errors, validation_loss
 
 
 def held_out_clips(model: PriorModel, data: str | Path) -> list[np.ndarray]:
@@ -44,10 +44,9 @@ def val_report(model: PriorModel, clips: list[np.ndarray], window: int, num: int
     windows = sampler.sample(np.random.default_rng(seed), num, window)
     torch.manual_seed(0)
     untrained = Denoiser(model.denoiser.config).eval()
-    return {"trained": validation_loss(model.denoiser, model.diffusion, windows, VAL_T),
-            "untrained": validation_loss(untrained, model.diffusion, windows, VAL_T),
-            "trained_foot_step": validation_loss(model.denoiser, model.diffusion, windows, VAL_T,
-                                                 stats=(model.mean, model.std))}
+    trained, foot_step = validation_errors(model.denoiser, model.diffusion, windows, VAL_T, (model.mean, model.std))
+    return {"trained": trained, "untrained": validation_loss(untrained, model.diffusion, windows, VAL_T),
+            "trained_foot_step": foot_step}
 
 
 def windows_of(clips: list[np.ndarray], frames: int, num: int, seed: int = 0) -> list[np.ndarray]:

@@ -122,21 +122,31 @@ def _load_init(model: Denoiser, path: str | Path, cfg: TrainConfig, mean: np.nda
 
 
 @torch.no_grad()
-def validation_loss(model: Denoiser, diffusion: Diffusion, windows: torch.Tensor, ts: tuple[int, ...],
-                    seed: int = 1234, stats: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict[int, float]:
-    """Mean x0-MSE (normalised features) of `model` on fixed windows at each t, with fixed noise; with the
-    feature `stats` (mean, std), the foot-step error (`foot_step_loss` on planted feet) instead."""
+def validation_errors(model: Denoiser, diffusion: Diffusion, windows: torch.Tensor, ts: tuple[int, ...],
+                      stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+                      seed: int = 1234) -> tuple[dict[int, float], dict[int, float]]:
+    """Mean x0-MSE (normalised features) of `model` on fixed windows at each t, with fixed noise, and from the same
+    denoised windows, given the feature `stats` (mean, std), the foot-step error (`foot_step_loss` on planted
+    feet; empty without `stats`)."""
     was_training = model.training
     model.eval()
     g = torch.Generator().manual_seed(seed)
     noise = torch.randn(windows.shape, generator=g)
-    out = {}
+    mse, foot = {}, {}
     for t in ts:
         tb = torch.full((windows.shape[0],), t, dtype=torch.long)
         x0 = model(diffusion.q_sample(windows, tb, noise), tb)
-        out[t] = float((x0 - windows).pow(2).mean() if stats is None else foot_step_loss(x0, windows, *stats))
+        mse[t] = float((x0 - windows).pow(2).mean())
+        if stats is not None:
+            foot[t] = float(foot_step_loss(x0, windows, *stats))
     model.train(was_training)
-    return out
+    return mse, foot
+
+
+def validation_loss(model: Denoiser, diffusion: Diffusion, windows: torch.Tensor, ts: tuple[int, ...],
+                    seed: int = 1234) -> dict[int, float]:
+    """Mean x0-MSE (normalised features) of `model` on fixed windows at each t, with fixed noise."""
+    return validation_errors(model, diffusion, windows, ts, seed=seed)[0]
 
 
 def _plot(history: list[dict[str, Any]], path: Path) -> None:
