@@ -13,11 +13,13 @@ from scipy.spatial.transform import Rotation
 
 from diffopt_core.body.canonical import FOOT_JOINTS, JOINT_INDEX
 from diffopt_core.body.model import load_body
+from diffopt_core.errors import ConfigError
 from diffopt_core.eval.clips import load_mocap_clip, segments
 from diffopt_core.eval.protocols import g_mpjpe
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
+from diffopt_core.fit.losses import foot_contact_terms, lock_points
 from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path, pan_trust, travel_heading_offset
 from diffopt_core.fit.start import prepare_start
 from diffopt_core.odometer import load_default_odometer
@@ -194,6 +196,42 @@ def test_planted_ankles_stand_on_the_floor(follow_scene, odometer):
     assert result.report["foot_lock"] == "auto"
     plant = result.report["foot_plant"]
     assert plant["spans"] > 4 and plant["pin_error_after_mm"] < 0.5 * plant["pin_error_before_mm"]
+
+
+def test_the_lock_can_hold_the_feet_with_the_legs_alone():
+    """`foot_lock_moves_root="never"`: the lock's gradient reaches the legs and the pelvis's height, never its planar
+    position (on rendered video a lock that moved the path shortened it; docs/fit.md, "The foot lock on pixels")."""
+    body = load_body()
+    rest = body.rest_joints().detach()
+    g = torch.Generator().manual_seed(0)
+    rotmats = torch.as_tensor(Rotation.from_rotvec(0.2 * torch.randn(12 * 22, 3, generator=g).numpy()).as_matrix(),
+                              dtype=torch.float32).reshape(12, 22, 3, 3).requires_grad_(True)
+    trans = (torch.linspace(0, 1, 12)[:, None] * torch.tensor([0.3, 0.0, 1.0])).requires_grad_(True)
+    contact = torch.ones(12, 4)
+    for moves_root in (True, False):
+        joints, _ = body.forward_kinematics(rotmats, trans, rest)
+        terms = foot_contact_terms(lock_points(joints, moves_root), contact, rest[list(FOOT_JOINTS), 1], 30.0)
+        g_rot, g_trans = torch.autograd.grad(terms["contact_vel"] + terms["contact_height"], (rotmats, trans))
+        planar, height = g_trans[:, [0, 2]].abs().max(), g_trans[:, 1].abs().max()
+        assert g_rot.abs().max() > 1e-3 and height > 1e-3
+        assert (planar > 1.0) if moves_root else (planar < 1e-4)  # float32 round-off only
+
+
+@pytest.mark.slow
+def test_a_floor_metric_camera_keeps_the_lock_off_the_path(follow_scene, odometer):
+    """"auto" holds the feet with the legs alone where the camera translation is metric from the floor, moves the
+    root elsewhere, and report.json says which; "always" and "never" override it."""
+    tiny = {"warmup": 5, "guidance": 3, "finetune": 3}
+    metric = dataclasses.replace(follow_scene.bundle, cam_t_metric=True)
+    for bundle, mode, moves in ((follow_scene.bundle, "auto", True), (metric, "auto", False),
+                                (metric, "always", True), (follow_scene.bundle, "never", False)):
+        report = fit(bundle, fit_preset("fast", iters=tiny, use_prior=False, foot_lock_moves_root=mode),
+                     odometer=odometer).report
+        assert report["foot_lock_moves_root"] is moves
+    off = fit(metric, fit_preset("fast", iters=tiny, use_prior=False, foot_lock="off"), odometer=odometer).report
+    assert off["foot_lock_moves_root"] is None
+    with pytest.raises(ConfigError, match="foot_lock_moves_root"):
+        fit_preset(foot_lock_moves_root=False)
 
 
 @pytest.mark.slow

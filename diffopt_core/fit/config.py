@@ -114,6 +114,13 @@ class FitConfig:
     foot_lock_in_guidance: bool = False
     """Also lock the feet in stage 2's human step, which has no 2D term (False: stage 3 only; measured better in
     docs/fit.md, "Foot lock")."""
+    foot_lock_moves_root: Literal["auto", "always", "never"] = "auto"
+    """Whether the foot lock's gradient reaches the pelvis's planar position, or only its height, the articulation
+    and the root's orientation (a planted foot is then held by turning the legs, and the path stays where the
+    camera and the 2D term put it). "auto": never where the bundle's camera translation is metric from the floor
+    (`cam_t_metric`), always otherwise. On rendered follow shots, whose floor-measured cameras are nearly exact, a
+    lock that moved the path shortened it to the legs' stride as MediaPipe reads it; on SLAM cameras of uncertain
+    scale it corrects the path (docs/fit.md, "The foot lock on pixels")."""
     plant: PlantConfig = dataclasses.field(default_factory=PlantConfig)
     """The foot plant after stage 3 (`fit.foot_plant`): planted feet pinned by turning the legs; off with the foot
     lock."""
@@ -161,6 +168,8 @@ def fit_preset(name: str = DEFAULT_PRESET, **overrides) -> FitConfig:
         raise ConfigError(f"foot_lock = {cfg.foot_lock!r}; expected one of {', '.join(FOOT_LOCK_MODES)}")
     if not 0.0 <= cfg.guidance_root_anchor <= 100.0:
         raise ConfigError(f"guidance_root_anchor = {cfg.guidance_root_anchor!r}; expected a number in 0..100")
+    if cfg.foot_lock_moves_root not in ("auto", "always", "never"):
+        raise ConfigError(f"foot_lock_moves_root = {cfg.foot_lock_moves_root!r}; expected 'auto', 'always' or 'never'")
     if cfg.start not in ("heuristic", "body"):
         raise ConfigError(f"start = {cfg.start!r}; expected 'heuristic' or 'body'")
     if cfg.lr_field <= 0 or cfg.lr_camera <= 0:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from diffopt_core.body.canonical import FOOT_JOINTS
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
 
 
@@ -54,6 +55,17 @@ def root_acceleration(trans: Tensor) -> Tensor:
     if trans.shape[0] < 3:
         return trans.new_zeros(())
     return (trans[2:] - 2 * trans[1:-1] + trans[:-2]).pow(2).sum(-1).mean()
+
+
+def lock_points(joints: Tensor, moves_root: bool) -> Tensor:
+    """(T, 4, 3) foot points of (T, J, 3) joints for the foot lock. With `moves_root` False their gradient does not
+    reach the pelvis's planar position: a planted foot is held by the legs and the root's orientation, not by
+    moving the path."""
+    feet = joints[:, list(FOOT_JOINTS)]
+    if moves_root:
+        return feet
+    planar = joints[:, :1] * joints.new_tensor([1.0, 0.0, 1.0])
+    return feet - planar + planar.detach()
 
 
 def foot_contact_terms(feet: Tensor, contact: Tensor, planted_height: Tensor, fps: float) -> dict[str, Tensor]:

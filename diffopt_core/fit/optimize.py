@@ -26,7 +26,7 @@ from diffopt_core.field.motion_field import MotionField, MotionSample, TensorMot
 from diffopt_core.fit.config import STRICT_FACTOR, FitConfig, fit_preset
 from diffopt_core.fit.foot_plant import plant_feet
 from diffopt_core.fit.losses import (foot_contact_terms, geman_mcclure_2d, heading_velocity_term, keypoint_scale,
-                                     root_acceleration, warmup_terms)
+                                     lock_points, root_acceleration, warmup_terms)
 from diffopt_core.fit.start import FitStart, floor_origin, prepare_start
 from diffopt_core.geometry.arrays import project_points
 from diffopt_core.geometry.rotations import rotmat_to_rot6d
@@ -75,6 +75,8 @@ class _Problem:
     image_size: tuple[int, int]
     contacts: Tensor | None = None
     """(T, 4) foot-lock weights, None when the foot lock is off or no odometer ran."""
+    lock_moves_root: bool = True
+    """`FitConfig.foot_lock_moves_root`, resolved for this bundle."""
     sds_progress: float | None = None
     """How far through the SDS stages the fit is (0..1), for the prior's timestep schedule; set by `_Runner`."""
 
@@ -105,8 +107,8 @@ class _Problem:
         return self.prior.sds_loss(joints, self.fps, self.generator, self.sds_progress)
 
     def contact(self, joints: Tensor) -> dict[str, Tensor]:
-        return foot_contact_terms(joints[:, list(FOOT_JOINTS)], self.contacts, self.rest[list(FOOT_JOINTS), 1],
-                                  self.fps)
+        feet = lock_points(joints, self.lock_moves_root)
+        return foot_contact_terms(feet, self.contacts, self.rest[list(FOOT_JOINTS), 1], self.fps)
 
 
 def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None, body: CanonicalBody,
@@ -134,8 +136,16 @@ def _build(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None, body:
         theta_init=start.theta_init.float(), x_init=start.x_init.float(), keypoints=kp,
         kp_scale=keypoint_scale(kp, cfg.person_box_px), **_camera_frame_targets(start),
         shape=start.shape.float() if bundle.body_shape is not None else None, image_size=bundle.image_size,
-        contacts=contacts,
+        contacts=contacts, lock_moves_root=lock_moves_root(cfg, bundle),
     )
+
+
+def lock_moves_root(cfg: FitConfig, bundle: TrackBundle) -> bool:
+    """`cfg.foot_lock_moves_root` for `bundle`: "auto" moves the root unless the camera translation is metric from
+    the floor."""
+    if cfg.foot_lock_moves_root == "auto":
+        return not bundle.cam_t_metric
+    return cfg.foot_lock_moves_root == "always"
 
 
 def _camera_frame_targets(start: FitStart) -> dict[str, Tensor]:
@@ -292,6 +302,7 @@ def _fit(bundle: TrackBundle, cfg: FitConfig, prior: MotionPrior | None,
                   "contact_share": (float((st.contacts > 0.5).any(1).double().mean())
                                     if st.contacts is not None else None)},
         "foot_lock": cfg.foot_lock if p.contacts is not None else "off",
+        "foot_lock_moves_root": p.lock_moves_root if p.contacts is not None else None,
         "foot_plant": plant_report,
         "software_version": __version__, "frames": bundle.num_frames, "fps": bundle.fps,
         "prior": {"used": use_sds, "name": getattr(prior, "name", None) if use_sds else None},
