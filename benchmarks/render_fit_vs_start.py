@@ -8,7 +8,8 @@ variant (`VARIANTS`: the body start, or the default fit with FitConfig overrides
 W-MPJPE100; G-MPJPE after the best yaw about the first pelvis (`global_error_sources.errors`: what a perfect
 first-frame heading would give); the direction of travel relative to the first frame's heading, recovered minus
 true (degrees, + to the body's left), which is the turn the glamr alignment applies to the whole path; and the
-pelvis path length against the truth's (these two over the clips that travel, `MIN_PATH_M`). Prints the means per variant and writes every row to --json as it goes.
+pelvis path length against the truth's (these two over the clips that travel, `MIN_PATH_M`). Prints the means
+per variant and writes every row to --json as it goes.
 """
 
 from __future__ import annotations
@@ -26,12 +27,9 @@ from render_heading import travel_from_first_heading_deg
 from trajectory_variants import path_length
 
 from diffopt_core.body.model import load_body
-from diffopt_core.eval.render import CAMERA_PRESETS
-from diffopt_core.eval.scenario import Scenario
-from diffopt_core.eval.scenario_config import ScenarioConfig
+from diffopt_core.eval.render_bench import scenario_of
 from diffopt_core.eval.score import score_motion
 from diffopt_core.fit import fit, fit_preset, initial_motion
-from diffopt_core.geometry.arrays import project_points
 from diffopt_core.odometer import load_default_odometer
 from diffopt_core.prior import load_default_prior
 from diffopt_core.runtime import set_threads
@@ -57,14 +55,6 @@ VARIANTS: dict[str, dict | None] = {
 }
 
 
-def scenario_for(name: str, truth, camera, bundle, preset: str) -> Scenario:  # noqa: ANN001
-    """The rendered truth and camera with the tracked bundle, as `render_bench.scenario_of` builds it."""
-    uv, _ = project_points(truth.joints_world, camera.R, camera.t, camera.intrinsics)
-    return Scenario(name=name, bundle=bundle, truth=truth, camera=camera, keypoints_true=uv,
-                    person_px=np.zeros(truth.num_frames),
-                    config=ScenarioConfig(name=f"render-{preset}", camera=CAMERA_PRESETS[preset]), seed=0)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cache", type=Path, default=Path("runs/render_bench_100"))
@@ -79,7 +69,7 @@ def main() -> int:
     for name, truth, camera, bundle in cached_videos(args.cache):
         if f"_{args.preset}_" not in name:
             continue
-        scn = scenario_for(name, truth, camera, bundle, args.preset)
+        scn = scenario_of(truth, camera, bundle, args.preset, 0)
         true_travel = travel_from_first_heading_deg(truth.joints_world, truth.local_rotmats[:, 0])
         for variant in args.variants:
             t0 = time.perf_counter()

@@ -29,13 +29,22 @@ from diffopt_core.geometry.arrays import project_points
 from diffopt_core.io.bundle import TrackBundle, load_bundle
 
 
-def cached_videos(cache: Path, only: str | None = None) -> Iterator[tuple[str, GroundTruth, TrueCamera, TrackBundle]]:
-    """(short name, GroundTruth, TrueCamera, TrackBundle) per folder of a render-bench cache with a tracked bundle
-    (only the folder named `only`, when given)."""
-    for folder in sorted(p for p in cache.iterdir() if (p / "bundle.npz").is_file() and only in (None, p.name)):
-        truth, camera = load_truth(folder / "truth.npz")
-        name = folder.name.rsplit("_", 1)[0].replace("dataset-2_", "").replace("dataset-1_", "")
-        yield name, truth, camera, load_bundle(folder / "bundle.npz")
+def cached_folders(cache: Path) -> list[Path]:
+    """The folders of a render-bench cache with a tracked bundle, sorted."""
+    return sorted(p for p in cache.iterdir() if (p / "bundle.npz").is_file())
+
+
+def cached_video(folder: Path) -> tuple[str, GroundTruth, TrueCamera, TrackBundle]:
+    """(short name, GroundTruth, TrueCamera, TrackBundle) of one cached folder."""
+    truth, camera = load_truth(folder / "truth.npz")
+    name = folder.name.rsplit("_", 1)[0].replace("dataset-2_", "").replace("dataset-1_", "")
+    return name, truth, camera, load_bundle(folder / "bundle.npz")
+
+
+def cached_videos(cache: Path) -> Iterator[tuple[str, GroundTruth, TrueCamera, TrackBundle]]:
+    """`cached_video` per folder of a render-bench cache with a tracked bundle."""
+    for folder in cached_folders(cache):
+        yield cached_video(folder)
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from render_frontend import cached_videos
+from render_frontend import cached_folders, cached_video
 
 from diffopt_core.body.canonical import JOINT_INDEX
 from diffopt_core.video.keypoints import MP_INDEX
@@ -49,10 +49,10 @@ def main() -> None:
     args = ap.parse_args()
     print("| video | depth spread | depth corr | true-on-mp slope | length ratio | yaw error mean ° | yaw error sd ° |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for folder in sorted(p for p in args.cache.iterdir() if (p / "bundle.npz").is_file()):
+    for folder in cached_folders(args.cache):
         if f"_{args.preset}_" not in folder.name:
             continue
-        name, truth, camera, bundle = next(cached_videos(folder.parent, only=folder.name))
+        name, truth, camera, bundle = cached_video(folder)
         world = track_video_detailed(folder / "video.mp4", track_config()).landmarks.world
         joints_cam = np.einsum("tij,tnj->tni", camera.R, truth.joints_world) + camera.t[:, None]
         mp = np.concatenate([world[:, MP_INDEX[a]] - world[:, MP_INDEX[b]] for a, b in LIMBS])

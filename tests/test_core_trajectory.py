@@ -19,8 +19,8 @@ from diffopt_core.eval.protocols import g_mpjpe
 from diffopt_core.eval.scenario import make_scenario
 from diffopt_core.eval.scenario_config import scenario_preset
 from diffopt_core.fit import fit, fit_preset, initial_motion
-from diffopt_core.fit.losses import foot_contact_terms, lock_points
 from diffopt_core.fit.body_path import BodyPathConfig, consistency_trust, fuse_path, pan_trust, travel_heading_offset
+from diffopt_core.fit.losses import foot_contact_terms, lock_points
 from diffopt_core.fit.start import prepare_start
 from diffopt_core.odometer import load_default_odometer
 from diffopt_core.odometer.evaluate import contact_f1

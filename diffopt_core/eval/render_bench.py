@@ -28,6 +28,7 @@ from diffopt_core.eval.bench import METHODS, BenchConfig, fit_config_for
 from diffopt_core.fit.config import replace_nested
 from diffopt_core.eval.camera_path import path_length
 from diffopt_core.eval.clips import Segment
+from diffopt_core.eval.ground_truth import GroundTruth
 from diffopt_core.eval.render import CAMERA_PRESETS, RenderConfig, RenderedClip, render_segment
 from diffopt_core.eval.scenario import Scenario, TrueCamera
 from diffopt_core.eval.scenario_config import ScenarioConfig
@@ -158,13 +159,12 @@ def track_rendered(rendered: RenderedClip) -> tuple[TrackBundle, dict]:
     return result.bundle, info
 
 
-def scenario_of(rendered: RenderedClip, bundle: TrackBundle, preset: str, seed: int) -> Scenario:
+def scenario_of(truth: GroundTruth, camera: TrueCamera, bundle: TrackBundle, preset: str, seed: int) -> Scenario:
     """A Scenario for `score_motion`: the rendered truth and camera, the tracked bundle (its real detections)."""
-    uv, _ = project_points(rendered.truth.joints_world, rendered.camera.R, rendered.camera.t,
-                           rendered.camera.intrinsics)
-    return Scenario(name=f"{rendered.truth.clip}@{rendered.truth.start}+{rendered.truth.num_frames}:{preset}",
-                    bundle=bundle, truth=rendered.truth, camera=rendered.camera, keypoints_true=uv,
-                    person_px=np.zeros(rendered.truth.num_frames),
+    uv, _ = project_points(truth.joints_world, camera.R, camera.t, camera.intrinsics)
+    return Scenario(name=f"{truth.clip}@{truth.start}+{truth.num_frames}:{preset}",
+                    bundle=bundle, truth=truth, camera=camera, keypoints_true=uv,
+                    person_px=np.zeros(truth.num_frames),
                     config=ScenarioConfig(name=f"render-{preset}", camera=CAMERA_PRESETS[preset]), seed=seed)
 
 
@@ -192,7 +192,7 @@ def run_one(segment: Segment, preset: str, seed: int, cfg: RenderBenchConfig, rc
               "metrics": None, "seconds": 0.0, "error": None})
     if bundle.num_frames != rendered.truth.num_frames:
         raise DiffoptError(f"tracked {bundle.num_frames} frames, rendered {rendered.truth.num_frames}")
-    scn = scenario_of(rendered, bundle, preset, seed)
+    scn = scenario_of(rendered.truth, rendered.camera, bundle, preset, seed)
     gt_v = truth_vertices(scn, body) if cfg.with_vertices else None
     bcfg = cfg.bench_config()
     for method in cfg.methods:
